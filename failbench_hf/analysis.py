@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .labels import Joined, JoinError, score_joined
+from .eval.join import Joined, JoinError, score_joined
 from .scoring import INVALID, score, subset_score_key
 from .subsets import PAPER_ORDER, SUBSETS
 

@@ -50,8 +50,8 @@ import PIL.Image
 
 from . import media
 from .atomic import swap_folder_and_drop_old
+from .eval.join import Answer, JoinError, Reference, check_joined, join, read_answers, reference_of
 from .eval.predictions import resolve_predictions_path
-from .labels import Answer, JoinError, Reference, check_joined, join, read_answers, reference_of
 from .subsets import LABEL_NAMES, SUBSETS
 
 __all__ = [
@@ -208,12 +208,12 @@ class _Details:
 def open_runs(paths: Sequence[str | Path]) -> list[BrowseRun]:
     """Each run's predictions file, name and config (its answers are read by :func:`join_runs`
     once the dataset they are joined to is known)."""
-    from .eval.report import read_run_config, run_label
+    from .eval.rundir import read_run_config, run_label
 
     runs = []
     for i, path in enumerate(paths):
         p = resolve_predictions_path(path)
-        config = read_run_config(p.parent)
+        config = read_run_config(p.parent, missing_ok=True)
         runs.append(BrowseRun(i, p, run_label(p, config), config))
     return runs
 
@@ -911,7 +911,7 @@ def build_browser(
     """Write the browser for ``runs`` (run folders or predictions files) on ``dataset`` to ``out``."""
     from tqdm.auto import tqdm
 
-    from .eval.runner import RunError, open_dataset
+    from .eval.dataset import RunError, open_dataset
     from .eval.tasks import load_task
 
     if frames < 1:

@@ -443,7 +443,7 @@ def process_results_pooled(doc: Mapping[str, Any], results: Sequence[Any]) -> di
 
 @functools.lru_cache(maxsize=1)
 def _invalid_policy() -> str:
-    from .eval.runner import invalid_policy
+    from .eval.rundir import invalid_policy
 
     return invalid_policy(solver().task.metric)
 

@@ -41,7 +41,7 @@ import yaml
 
 from . import __version__
 from .atomic import write_json_atomic, write_text_atomic
-from .labels import (
+from .eval.join import (
     AnswerFile,
     Joined,
     JoinError,
@@ -136,7 +136,7 @@ def make_submission(
     The run's answers are joined to every sample of its dataset first, so a run with unknown
     ids, labels that disagree with the dataset or missing samples never becomes a submission.
     """
-    from .labels import run_context
+    from .eval.join import run_context
 
     run = Path(run)
     folder = run if run.is_dir() else run.parent
@@ -240,7 +240,7 @@ def _check_metadata(path: Path, problems: list[str]) -> dict[str, Any]:
     if not isinstance(data, dict):
         problems.append(f"{path}: expected a mapping of fields, got {type(data).__name__}")
         return {}
-    from .eval.runner import FINGERPRINT_SCHEME  # the runner's module is heavy: import on use
+    from .eval.dataset import FINGERPRINT_SCHEME  # imports datasets' helpers: import on use
 
     def need(key: str, check, message: str) -> None:
         parts = key.split(".")

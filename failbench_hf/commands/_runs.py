@@ -1,6 +1,6 @@
 """What the analysis commands share: runs given on the command line, joined to their dataset.
 
-Each run is joined by :func:`failbench_hf.labels.join_path` (the dataset's labels; a run whose
+Each run is joined by :func:`failbench_hf.eval.join.join_path` (the dataset's labels; a run whose
 answers have problems is refused), named as the report and browser name it (folder: detector / task), and said to be
 incomplete on stderr when it is, since an analysis of a partial run covers less than it seems.
 """
@@ -12,7 +12,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..labels import Joined, join_path
+from ..eval.join import Joined, check_joined, join_path
 
 
 def add_dataset_argument(
@@ -43,12 +43,12 @@ def run_name(path: Path) -> str:
     """The run's name as the report and the browser give it (``folder: detector / task``, or
     the folder alone without a run config), so one run has one name in every command."""
     from ..eval.predictions import resolve_predictions_path
-    from ..eval.report import read_run_config, run_label
+    from ..eval.rundir import RunError, read_run_config, run_label
 
     try:
         file = resolve_predictions_path(path)
-        config = read_run_config(file.parent)
-    except (FileNotFoundError, ValueError):
+        config = read_run_config(file.parent, missing_ok=True)
+    except (FileNotFoundError, RunError):
         # The join that follows names the problem; the name is only a label.
         return path.name
     return run_label(file, config)
@@ -56,8 +56,6 @@ def run_name(path: Path) -> str:
 
 def load_runs(paths: list[str], dataset: str | None) -> dict[str, Joined]:
     """``{name: Joined}`` in the order given; a JoinError on a run that cannot be trusted."""
-    from ..labels import check_joined
-
     runs: dict[str, Joined] = {}
     for raw in paths:
         path = Path(raw)

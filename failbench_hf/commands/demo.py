@@ -30,7 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..build.mini import ensure_mini_dataset
-    from ..eval.runner import RunError, RunOptions, run_eval
+    from ..eval.dataset import RunError
+    from ..eval.runner import RunOptions, run_eval
     from ..eval.tasks import TaskConfigError
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="failbench-demo-"))

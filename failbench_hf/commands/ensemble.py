@@ -2,8 +2,11 @@
 
 The new run directory holds ``predictions.jsonl`` (the vote per sample, each record listing the
 members' answers), a ``config.json`` naming the members and the rule, and its score, made like
-any run's (joined to the dataset's labels). The rule is :data:`failbench_hf.analysis.VOTE_RULE`.
-Only samples every member answered are voted on; how many were left out is printed.
+any run's (joined to the dataset's labels) and written as every run's results are
+(:func:`failbench_hf.eval.rundir.write_results`): a vote that does not cover the task's
+selection is headed INCOMPLETE and records its coverage. The rule is
+:data:`failbench_hf.analysis.VOTE_RULE`. Only samples every member answered are voted on; how
+many were left out is printed.
 """
 
 from __future__ import annotations
@@ -26,10 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from .. import __version__
     from ..analysis import VOTE_RULE, ensemble
-    from ..atomic import write_json_atomic, write_text_atomic
+    from ..atomic import write_text_atomic
+    from ..eval.join import JoinError, join_path, run_context, score_joined
     from ..eval.predictions import PREDICTIONS_FILE, PredictionRecord
-    from ..eval.runner import CONFIG_FILE, RESULTS_FILE, write_table
-    from ..labels import JoinError, join_path, run_context, score_joined
+    from ..eval.rundir import write_config, write_results
 
     out = Path(args.out)
     try:
@@ -75,16 +78,17 @@ def run(args: argparse.Namespace) -> int:
             "shard": context.config.get("shard") if context else None,
         }
         out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / CONFIG_FILE, config)
+        write_config(out, config)
         write_text_atomic(out / PREDICTIONS_FILE, "".join(r.to_json() + "\n" for r in records))
         joined = join_path(out, dataset=args.dataset)
         results = score_joined(joined)
     except (FileNotFoundError, JoinError, OSError) as exc:
         return fail("ensemble", exc)
-    write_json_atomic(out / RESULTS_FILE, results)
     title = f"{args.vote} vote of {', '.join(runs)} ({out})"
-    print(write_table(out, results, records, title))
-    print(joined.describe())
+    # The table of an incomplete vote carries the coverage paragraph already.
+    print(write_results(out, results, records, title, joined))
+    if joined.complete:
+        print(joined.describe())
     print(f"rule: {VOTE_RULE}")
     print(f"voted on {len(ids)} samples every run answered; {left_out} left out")
     return 0

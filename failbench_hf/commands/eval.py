@@ -71,7 +71,7 @@ def resume_command(args: argparse.Namespace) -> str:
     """The command that resumes this run, credentials in ``--model-args`` left out."""
     import shlex
 
-    from ..eval.runner import is_secret_key
+    from ..eval.secrets import is_secret_key
 
     words = ["failbench", "eval", "--task", args.task, "--detector", args.detector]
     if args.model_args:
@@ -95,8 +95,10 @@ def resume_command(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..eval.backends.base import BackendError
+    from ..eval.dataset import RunError, parse_shard
     from ..eval.predictions import PredictionsFormatError
-    from ..eval.runner import RunError, RunInterrupted, RunOptions, parse_shard, redact, run_eval
+    from ..eval.runner import RunInterrupted, RunOptions, run_eval
+    from ..eval.secrets import redact
     from ..eval.tasks import TaskConfigError, parse_model_args
     from ..media import MediaError
 

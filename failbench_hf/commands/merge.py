@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..eval.merge import merge_runs
     from ..eval.predictions import PredictionsFormatError, read_predictions
-    from ..eval.runner import RunError
+    from ..eval.rundir import RunError
     from ..tables import format_results_table, subset_counts
 
     try:

@@ -22,6 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..eval.predictions import PredictionsFormatError
     from ..eval.report import write_report
+    from ..eval.rundir import RunError
 
     try:
         path = write_report(
@@ -32,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
             bootstrap=args.bootstrap,
             seed=args.seed,
         )
-    except (PredictionsFormatError, FileNotFoundError, ValueError) as exc:
+    except (PredictionsFormatError, FileNotFoundError, ValueError, RunError) as exc:
         print(f"failbench report: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:  # a full disk, a read-only folder: the old report, if any, is intact

@@ -1,7 +1,7 @@
 """``failbench score``: the paper's tables from a run's answers, scored on the dataset's labels.
 
 The answers are joined to the dataset (the run's, from its ``config.json``, or ``--dataset``)
-by :func:`failbench_hf.labels.join_path`: the labels scored are the dataset's, a label in the
+by :func:`failbench_hf.eval.join.join_path`: the labels scored are the dataset's, a label in the
 file that disagrees is an error naming the samples, and so is an id the dataset does not hold.
 The output says what it covers (n scored of N expected, subsets present); an incomplete run is
 headed as such, gives no macro for a group that lacks a subset, and exits 1 unless
@@ -53,21 +53,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run_invalid_policy(predictions: Path) -> str:
     """The invalid-answer policy of the run that wrote ``predictions``, so this score matches
-    its ``results.json``; "wrong" for a predictions file outside a run directory."""
-    from ..eval.runner import CONFIG_FILE, invalid_policy
+    its ``results.json``; "wrong" for a predictions file outside a run directory. A config that
+    cannot be read is a RunError naming it (:func:`failbench_hf.eval.rundir.read_run_config`)."""
+    from ..eval.rundir import invalid_policy, read_run_config
 
-    config = predictions.parent / CONFIG_FILE
-    if not config.is_file():
-        return "wrong"
-    try:
-        return invalid_policy(json.loads(config.read_text(encoding="utf-8")))
-    except (json.JSONDecodeError, AttributeError, TypeError):
-        return "wrong"
+    return invalid_policy(read_run_config(predictions.parent, missing_ok=True))
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..eval.join import JoinError, counts_of, join_path, results_with_coverage, score_joined
     from ..eval.predictions import resolve_predictions_path
-    from ..labels import JoinError, counts_of, join_path, results_with_coverage, score_joined
+    from ..eval.rundir import RunError
     from ..tables import format_results_table
 
     try:
@@ -79,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
             bootstrap=args.bootstrap,
             seed=args.seed,
         )
-    except (FileNotFoundError, JoinError) as exc:
+    except (FileNotFoundError, JoinError, RunError) as exc:
         print(f"failbench score: {exc}", file=sys.stderr)
         return 2
     if args.json:

@@ -22,24 +22,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..atomic import write_json_atomic, write_text_atomic
-from .predictions import PREDICTIONS_FILE, PredictionRecord, iter_numbered
-from .runlock import RunFolderBusy, RunLock
-from .runner import (
+from ..atomic import write_text_atomic
+from .dataset import in_shard
+from .join import JoinError, check_joined, join_path
+from .predictions import PREDICTIONS_FILE, PredictionRecord, first_seen, iter_numbered
+from .rundir import (
     CONFIG_FILE,
-    FAILURES_FILE,
-    RESULTS_FILE,
     RunError,
-    _RunFolder,
+    RunFolder,
     compat_key,
     config_differences,
     config_shard,
-    in_shard,
+    count_failures,
     invalid_policy,
     read_run_config,
     score_records,
-    write_table,
+    write_config,
+    write_results,
 )
+from .runlock import RunFolderBusy, RunLock
 
 
 @dataclass
@@ -59,14 +60,6 @@ def _read_config(run: Path) -> dict[str, Any]:
     return read_run_config(run)
 
 
-def _pending(run: Path) -> int:
-    path = run / FAILURES_FILE
-    if not path.is_file():
-        return 0
-    text = path.read_text(encoding="utf-8", errors="replace")
-    return sum(1 for line in text.splitlines() if line.strip())
-
-
 def merge_runs(runs: Sequence[str | Path], out: str | Path) -> MergeSummary:
     """Merge run directories ``runs`` into ``out`` (which must not hold a run yet)."""
     if len(runs) < 1:
@@ -81,7 +74,7 @@ def merge_runs(runs: Sequence[str | Path], out: str | Path) -> MergeSummary:
         # Once per folder: the same run given twice is refused below, not by its own lock.
         for d in {d.resolve(): d for d in dirs}.values():
             _lock_shard(held, d)
-        folder = held.enter_context(_RunFolder(out))
+        folder = held.enter_context(RunFolder(out))
         summary = _merge_locked(dirs, out)
         folder.started = True  # written: an error after this point keeps what is there
         return summary
@@ -135,15 +128,18 @@ def _merge_locked(dirs: list[Path], out: Path) -> MergeSummary:
     owner: dict[str, Path] = {}
     for d, cfg in zip(dirs, configs, strict=True):
         shard = config_shard(cfg, d / CONFIG_FILE)
+        first_line: dict[str, int] = {}
         for line, r in iter_numbered(d / PREDICTIONS_FILE):
             if shard is not None and not in_shard(r.sample_id, shard):
                 raise RunError(
                     f"merge: {d / PREDICTIONS_FILE}:{line}: sample {r.sample_id!r} is not in"
                     f" shard {shard[0]}/{shard[1]}, which {d / CONFIG_FILE} says this run is"
                 )
-            if owner.get(r.sample_id) == d:
+            earlier = first_seen(first_line, r.sample_id, line)
+            if earlier is not None:
                 raise RunError(
-                    f"merge: {d / PREDICTIONS_FILE}:{line}: sample {r.sample_id!r} is recorded twice"
+                    f"merge: {d / PREDICTIONS_FILE}:{line}: sample {r.sample_id!r} appears twice"
+                    f" (lines {earlier} and {line})"
                 )
             if r.sample_id in owner:
                 raise RunError(
@@ -156,26 +152,21 @@ def _merge_locked(dirs: list[Path], out: Path) -> MergeSummary:
         raise RunError("merge: the runs hold no finished sample")
     _check_against_dataset(dirs)
 
-    pending = {str(d): n for d in dirs if (n := _pending(d))}
+    pending = {str(d): n for d in dirs if (n := count_failures(d))}
     write_text_atomic(out / PREDICTIONS_FILE, "".join(r.to_json() + "\n" for r in records))
     merged_cfg = {
         **configs[0],
         "shard": None,
         "merged_from": [
-            {"run": str(d), "shard": sh, "pending": _pending(d)}
+            {"run": str(d), "shard": sh, "pending": count_failures(d)}
             for d, sh in zip(dirs, shards, strict=True)
         ],
     }
-    write_json_atomic(out / CONFIG_FILE, merged_cfg)
-    from ..labels import join_path, mark_incomplete
-
+    write_config(out, merged_cfg)
     results = score_records(records, invalid_policy(configs[0]))
     # Shards that do not add up to the task's selection make an incomplete run, said as
-    # `failbench score` says it.
-    note = mark_incomplete(results, join_path(out))
-    write_json_atomic(out / RESULTS_FILE, results)
-    title = ("INCOMPLETE: " if note else "") + f"merged: {out}"
-    write_table(out, results, records, title, note)
+    # `failbench score` says it (write_results, the recipe eval and ensemble use too).
+    write_results(out, results, records, f"merged: {out}", join_path(out))
     return MergeSummary(out, len(records), shards, missing, results, pending)
 
 
@@ -183,12 +174,10 @@ def _check_against_dataset(dirs: list[Path]) -> None:
     """Refuse, before anything is written, a shard whose records disagree with its dataset.
 
     The merged score is only as good as its references: each shard is joined to the labels of
-    the dataset it ran on (``labels.join_path``, the one join every score uses), so a label or
+    the dataset it ran on (``join.join_path``, the one join every score uses), so a label or
     subset edited in a shard's file, or a sample the dataset does not hold, stops the merge
     naming the samples instead of entering the merged results.
     """
-    from ..labels import JoinError, check_joined, join_path
-
     for d in dirs:
         try:
             check_joined(join_path(d))

@@ -6,7 +6,14 @@ line (the process died mid-write) is detected on reopening and cut off before ap
 A rerun reads the finished ``sample_id``s and skips them. Only answers are written here: a request
 that failed is never a prediction.
 
-The same file is the leaderboard's submission format and what ``failbench score`` reads.
+The same file is the leaderboard's submission format and what ``failbench score`` reads. Two
+readers, one line check (:func:`line_problems`) and one duplicate-id check (:func:`first_seen`):
+
+* :func:`iter_numbered` / :func:`read_predictions`: the run's own records
+  (:class:`PredictionRecord`), stopping at the first bad line (a resume must not guess);
+* :func:`read_answers`: the answers of a run or a submission (which has no labels) for scoring,
+  collecting every problem with its line instead of stopping at the first, so ``validate`` can
+  list them all.
 """
 
 from __future__ import annotations
@@ -15,13 +22,15 @@ import contextlib
 import json
 import math
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 PREDICTIONS_FILE = "predictions.jsonl"
 REQUIRED_FIELDS = ("sample_id", "subset", "label", "prediction")
+VALID_PREDICTIONS = (-1, 0, 1)
+VALID_LABELS = (0, 1)
 
 
 class PredictionsFormatError(ValueError):
@@ -49,24 +58,64 @@ class PredictionRecord:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str = "") -> PredictionRecord:
-        missing = [k for k in REQUIRED_FIELDS if k not in data]
-        if missing:
-            raise PredictionsFormatError(f"{where}: missing field(s) {missing}")
-        if not isinstance(data["sample_id"], str) or not data["sample_id"]:
-            raise PredictionsFormatError(f"{where}: sample_id must be a non-empty string")
-        if data["label"] not in (0, 1) or isinstance(data["label"], bool):
-            raise PredictionsFormatError(f"{where}: label must be 0 or 1, got {data['label']!r}")
-        if data["prediction"] not in (-1, 0, 1) or isinstance(data["prediction"], bool):
-            raise PredictionsFormatError(
-                f"{where}: prediction must be 0, 1 or -1 (invalid), got {data['prediction']!r}"
-            )
-        _check_optional_fields(data, where)
+        problems = line_problems(data, where, record=True)
+        if problems:
+            raise PredictionsFormatError(problems[0])
         known = {f.name for f in fields(cls)}
         kwargs = {k: v for k, v in data.items() if k in known}
         unknown = {k: v for k, v in data.items() if k not in known}
         if unknown:
             kwargs["extra"] = {**kwargs.get("extra", {}), **unknown}
         return cls(**kwargs)
+
+
+def _is_int_in(value: Any, allowed: Iterable[int]) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value in tuple(allowed)
+
+
+def line_problems(data: Mapping[str, Any], where: str, *, record: bool = False) -> list[str]:
+    """Every problem of one parsed predictions line (``where`` is ``path:line``): the one check
+    of what a line holds, for the run's records and for answers alike.
+
+    Every line needs a non-empty ``sample_id`` and a ``prediction`` in {-1, 0, 1}; a ``label``,
+    where there is one, is 0 or 1. A run's record (``record``) must also hold its ``label`` and
+    ``subset``, and its optional fields must have the types score and report rely on. Without a
+    usable ``sample_id`` nothing else is checked (the problem could not name the sample).
+    """
+    sid = data.get("sample_id")
+    if not isinstance(sid, str) or not sid:
+        return [f"{where}: sample_id missing or not a non-empty string"]
+    problems = []
+    if "prediction" not in data:
+        problems.append(f"{where}: sample {sid!r} has no prediction")
+    elif not _is_int_in(data["prediction"], VALID_PREDICTIONS):
+        problems.append(
+            f"{where}: sample {sid!r}: prediction must be 0 (failure), 1 (success) or -1"
+            f" (invalid), got {data['prediction']!r}"
+        )
+    label = data.get("label")
+    if record and "label" not in data:
+        problems.append(f"{where}: sample {sid!r} has no label")
+    elif label is not None and not _is_int_in(label, VALID_LABELS):
+        problems.append(f"{where}: sample {sid!r}: label must be 0 or 1, got {label!r}")
+    elif record and label is None:
+        problems.append(f"{where}: sample {sid!r}: label must be 0 or 1, got None")
+    if record and not problems:
+        try:
+            _check_optional_fields(data, where)
+        except PredictionsFormatError as exc:
+            problems.append(str(exc))
+    return problems
+
+
+def first_seen(first_line: dict[str, int], sample_id: str, line: int) -> int | None:
+    """The one duplicate-id check of every predictions reader (and merge): the line
+    ``sample_id`` was first seen at, when it is a repeat; else None, and it is noted at
+    ``line`` in ``first_line``."""
+    if sample_id in first_line:
+        return first_line[sample_id]
+    first_line[sample_id] = line
+    return None
 
 
 def _is_number(value: Any) -> bool:
@@ -176,15 +225,16 @@ def iter_predictions(
 
 def read_predictions(path: str | Path) -> list[PredictionRecord]:
     """All records, one per sample; a sample_id written twice is an error naming both lines."""
-    records = list(iter_predictions(path))
-    seen: dict[str, int] = {}
-    for i, r in enumerate(records, start=1):
-        if r.sample_id in seen:
+    records = []
+    first_line: dict[str, int] = {}
+    p = resolve_predictions_path(path)
+    for line, r in iter_numbered(p):
+        earlier = first_seen(first_line, r.sample_id, line)
+        if earlier is not None:
             raise PredictionsFormatError(
-                f"{resolve_predictions_path(path)}: sample {r.sample_id!r} appears twice"
-                f" (records {seen[r.sample_id]} and {i})"
+                f"{p}:{line}: sample {r.sample_id!r} appears twice (lines {earlier} and {line})"
             )
-        seen[r.sample_id] = i
+        records.append(r)
     return records
 
 
@@ -257,3 +307,89 @@ class PredictionStore:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+# --- answers, for scoring ----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Answer:
+    """One answered sample as the file gives it. ``label``/``subset`` are the file's claims:
+    checked against the dataset, never scored."""
+
+    sample_id: str
+    prediction: int
+    line: int
+    label: int | None = None
+    subset: str | None = None
+    raw_output: str = ""
+    reasoning: str | None = None
+    # Every other field of the line as written (latency_s, output_tokens, attempts, the runner's
+    # ``extra``), for readers that show more than the score (the report, the browser).
+    fields: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+
+# The keys :class:`Answer` reads into its own attributes; the rest of a line goes to ``fields``.
+_ANSWER_KEYS = frozenset({"sample_id", "prediction", "label", "subset", "raw_output", "reasoning"})
+
+
+@dataclass
+class AnswerFile:
+    """What :func:`read_answers` found: the readable answers, every problem (``path:line:
+    ...``), and the line number of a torn last line (a write cut short), if any."""
+
+    path: Path
+    answers: list[Answer]
+    problems: list[str] = field(default_factory=list)
+    torn_line: int | None = None
+    labelled_lines: list[int] = field(default_factory=list)
+
+
+def read_answers(path: str | Path) -> AnswerFile:
+    """Every answer of a predictions file (or a run / submission directory).
+
+    Never stops at the first bad line: each problem is recorded with its line (not JSON, not an
+    object, no ``sample_id``, a prediction outside {-1, 0, 1}, a label outside {0, 1}, a sample
+    id written twice). A last line without its newline is a torn write: recorded in
+    ``torn_line`` and not read. Raises FileNotFoundError for a missing file only.
+    """
+    p = resolve_predictions_path(path)
+    lines, torn = split_lines(p)
+    out = AnswerFile(path=p, answers=[], torn_line=torn)
+    first_line: dict[str, int] = {}
+    for number, raw in lines:
+        where = f"{p}:{number}"
+        try:
+            data = parse_object(raw, where)
+        except PredictionsFormatError as exc:
+            out.problems.append(str(exc))
+            continue
+        problems = line_problems(data, where)
+        out.problems += problems
+        sid = data.get("sample_id")
+        if not isinstance(sid, str) or not sid:
+            continue
+        earlier = first_seen(first_line, sid, number)
+        if earlier is not None:
+            out.problems.append(
+                f"{where}: sample {sid!r} appears twice (lines {earlier} and {number})"
+            )
+            continue
+        if problems:
+            continue
+        if "label" in data:
+            out.labelled_lines.append(number)
+        subset = data.get("subset")
+        out.answers.append(
+            Answer(
+                sample_id=sid,
+                prediction=int(data["prediction"]),
+                line=number,
+                label=data.get("label"),
+                subset=subset if isinstance(subset, str) else None,
+                raw_output=str(data.get("raw_output") or ""),
+                reasoning=data.get("reasoning") if isinstance(data.get("reasoning"), str) else None,
+                fields={k: v for k, v in data.items() if k not in _ANSWER_KEYS},
+            )
+        )
+    return out

@@ -38,7 +38,6 @@ as :func:`format_results_table`.
 from __future__ import annotations
 
 import html
-import json
 import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -48,11 +47,12 @@ from typing import Any
 
 from ..analysis import agreement, compare, error_sets, iou, pair
 from ..atomic import write_text_atomic
-from ..labels import Joined, JoinError, check_joined, counts_of, join_path, score_joined
 from ..scoring import subset_score_key
 from ..subsets import PAPER_ORDER, SUBSETS
 from ..tables import SUMMARY_COLUMNS, format_results_table
-from .predictions import PREDICTIONS_FILE, resolve_predictions_path
+from .join import Joined, JoinError, check_joined, counts_of, join_path, score_joined
+from .predictions import resolve_predictions_path
+from .rundir import invalid_policy, read_run_config, run_label
 
 __all__ = [
     "RunData",
@@ -85,32 +85,6 @@ class RunData:
         return [f"{d}; the dataset's are used" for d in self.joined.disagreements]
 
 
-def read_run_config(run_dir: Path) -> dict[str, Any] | None:
-    """A run directory's ``config.json`` (None when it has none), checked for the keys readers
-    use; a damaged one is a ValueError naming the file."""
-    cfg = run_dir / "config.json"
-    if not cfg.is_file():
-        return None
-    try:
-        config = json.loads(cfg.read_text(encoding="utf-8"))
-        config["detector"]["name"], config["task"]["name"]  # noqa: B018 (the check)
-    except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{cfg}: not a run config ({type(exc).__name__}: {exc})") from exc
-    return config
-
-
-def run_label(predictions: Path, config: Mapping[str, Any] | None) -> str:
-    """How pages name a run: its folder, then detector / task when the run has a config.
-
-    Two runs of one detector (two tasks, two seeds, two model revisions) are told apart by their
-    folder names; the folder alone would hide which detector a run was.
-    """
-    folder = predictions.parent.name if predictions.name == PREDICTIONS_FILE else predictions.stem
-    if config is None:
-        return folder
-    return f"{folder}: {config['detector']['name']} / {config['task']['name']}"
-
-
 def load_run(
     path: str | Path, *, dataset: str | None = None, bootstrap: int = 0, seed: int = 0
 ) -> RunData:
@@ -121,10 +95,8 @@ def load_run(
     file with neither is a ValueError saying to give one. ``bootstrap`` resamples give every
     score a 95% CI (``<key>_ci_low`` / ``_ci_high``).
     """
-    from .runner import invalid_policy
-
     p = resolve_predictions_path(path)
-    config = read_run_config(p.parent)
+    config = read_run_config(p.parent, missing_ok=True)
     joined = join_path(p, dataset=dataset)
     check_joined(joined, allow_disagreements=True)
     if not joined.sample_ids:

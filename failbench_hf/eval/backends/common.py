@@ -22,17 +22,21 @@ request order.
 from __future__ import annotations
 
 import base64
+import functools
 import io
 import json
 import logging
-import re
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import parse_qsl, unquote, urlsplit
+from urllib.parse import urlsplit
 
 from PIL import Image
 
+# Re-exported: the retry layer and the API backends import them from here.
+from ..secrets import mask_url_credentials as mask_url_credentials
+from ..secrets import redact as _redact
+from ..secrets import url_credentials as url_credentials
 from .base import BackendError, ModelRequest, ModelResult
 
 #: Decoding settings a request's ``generation`` mapping may hold; None or absent = the default.
@@ -275,52 +279,13 @@ def as_positive(name: str, value: float) -> float:
     return value
 
 
-def redact(text: str, secrets: list[str | None]) -> str:
-    """``text`` with every non-empty secret replaced, for error strings that may echo a key."""
-    for secret in secrets:
-        if secret:
-            text = text.replace(secret, "[REDACTED]")
-    return text
+# --- secrets -----------------------------------------------------------------------------------
 
-
-# --- credentials in URLs -----------------------------------------------------------------------
-
-_URL_PASSWORD = re.compile(r"(://[^/@:\s]+):[^/@\s]+@")
-# Credentials passed in a URL's query string (Google's REST endpoints take ``?key=...``).
-_URL_QUERY_SECRET = re.compile(
-    r"([?&](?:[\w.\-]*[_\-.])?(?:api[_\-]?key|key|token|secret|password|signature|sig)=)[^&#\s]+",
-    re.IGNORECASE,
-)
-_QUERY_SECRET_NAME = re.compile(
-    r"(?:[\w.\-]*[_\-.])?(?:api[_\-]?key|key|token|secret|password|signature|sig)", re.IGNORECASE
-)
-
-
-def mask_url_credentials(text: str) -> str:
-    """``text`` with the password of every ``scheme://user:password@host`` and every
-    credential-like query parameter (``?key=...``, ``&access_token=...``) replaced by ``***``.
-
-    Applied to every message and record a run writes or prints (an error string may quote the
-    URL it was sent to), not only to the configured ``base_url``.
-    """
-    if "://" not in text and "=" not in text:
-        return text
-    return _URL_QUERY_SECRET.sub(r"\1***", _URL_PASSWORD.sub(r"\1:***@", text))
-
-
-def url_credentials(url: str | None) -> list[str]:
-    """The secret values a URL carries (password, credential-like query values), raw and
-    percent-decoded, so they can be redacted wherever a library quotes them."""
-    if not url:
-        return []
-    parts = urlsplit(str(url))
-    found = [parts.password] if parts.password else []
-    found += [
-        v
-        for k, v in parse_qsl(parts.query, keep_blank_values=False)
-        if _QUERY_SECRET_NAME.fullmatch(k)
-    ]
-    return sorted({x for v in found for x in (v, unquote(v)) if x}, key=len, reverse=True)
+# The one redaction is eval/secrets.py's; the backends mark a removed key "[REDACTED]" in their
+# error strings (what their tests and users have seen), the run files "***".
+redact = functools.partial(_redact, marker="[REDACTED]")
+redact.__doc__ = """``text`` with every non-empty secret replaced by ``[REDACTED]`` and URL credentials
+masked, for error strings that may echo a key (:func:`failbench_hf.eval.secrets.redact`)."""
 
 
 class _MaskCredentials(logging.Filter):

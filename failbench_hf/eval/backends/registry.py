@@ -126,3 +126,8 @@ def create_backend(name: str, config: Mapping[str, Any] | None = None) -> Backen
                 f"accepted keys: {', '.join(accepted)}"
             )
     return cls(**config)
+
+
+def backend_takes(name: str, option: str) -> bool:
+    """Whether backend ``name``'s constructor has the keyword ``option``."""
+    return option in inspect.signature(backend_class(name).__init__).parameters

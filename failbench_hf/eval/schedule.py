@@ -1,0 +1,174 @@
+"""The scheduler: media prepared ahead of the model in a bounded prefetch, requests in batches.
+
+:func:`prefetch` prepares items on a thread pool with a window bounded by count and by the
+decoded bytes waiting (:func:`request_nbytes`), so memory stays flat whatever the dataset size;
+:func:`drive` cuts the prepared stream into batches, keeps ``concurrency`` of them in flight
+and hands each batch's results back on the calling thread, in submission order. Nothing here
+knows of run folders or datasets: the runner passes its own ``prepare``, ``generate`` and
+``handle``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import Any
+
+from .solver import PreparedSample
+
+
+def prefetch(
+    items: Iterable[Any],
+    prepare: Callable[[Any], Any],
+    *,
+    workers: int = 2,
+    depth: int = 8,
+    max_bytes: int | None = None,
+    size_of: Callable[[Any], int] | None = None,
+) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
+    """``(item, result, error)`` for each item, in order, prepared by a thread pool.
+
+    The window of items being prepared or waiting to be consumed is bounded by ``depth`` items
+    and, with ``max_bytes`` and ``size_of`` (bytes a result holds), by bytes: a new item starts
+    only while the finished results waiting plus the ones in preparation (counted at the
+    largest size seen so far) fit in the budget. A count alone let a few 4K samples hold
+    gigabytes; at least one item is always in the window, so a sample larger than the budget
+    still goes through, alone. Until a first size is known, one item starts at a time.
+    """
+    depth = max(1, depth)
+    workers = max(1, workers)
+    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="prefetch")
+    window: deque[tuple[Any, Future]] = deque()
+    sizes: dict[int, int] = {}  # id(future) -> bytes of its result
+    largest: int | None = None
+
+    def size(fut: Future) -> int | None:
+        nonlocal largest
+        if not fut.done():
+            return None
+        if id(fut) not in sizes:
+            n = 0
+            if fut.exception() is None and size_of is not None:
+                with contextlib.suppress(Exception):
+                    n = int(size_of(fut.result()))
+            sizes[id(fut)] = n
+            largest = n if largest is None else max(largest, n)
+        return sizes[id(fut)]
+
+    def full() -> bool:
+        if len(window) >= depth:
+            return True
+        if max_bytes is None or size_of is None or not window:
+            return False
+        known = [size(f) for _, f in window]
+        if largest is None:
+            return True  # nothing measured yet: one sample at a time until one is
+        held = sum(n if n is not None else largest for n in known)
+        return held + largest > max_bytes
+
+    try:
+        for item in items:
+            while full():
+                it, fut = window.popleft()
+                sizes.pop(id(fut), None)
+                yield _settle(it, fut)
+            window.append((item, pool.submit(prepare, item)))
+        while window:
+            it, fut = window.popleft()
+            yield _settle(it, fut)
+    finally:
+        for _, fut in window:
+            fut.cancel()
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def request_nbytes(prep: Any) -> int:
+    """Decoded bytes a prepared sample holds: its images and video frames (width x height x
+    bands each), which is what prefetch memory is made of."""
+    total = 0
+    request = getattr(prep, "request", None)
+    for message in getattr(request, "messages", None) or []:
+        content = message.get("content") if isinstance(message, Mapping) else None
+        for part in content if isinstance(content, list) else []:
+            if not isinstance(part, Mapping):
+                continue
+            images = (
+                [part.get("image")] if part.get("type") == "image" else part.get("frames") or []
+            )
+            for im in images:
+                if im is not None and hasattr(im, "size"):
+                    w, h = im.size
+                    total += w * h * len(im.getbands())
+    return total
+
+
+def _settle(item: Any, fut: Future) -> tuple[Any, Any | None, BaseException | None]:
+    try:
+        return item, fut.result(), None
+    except Exception as exc:  # the preparation's own error, reported per sample
+        return item, None, exc
+
+
+def drive(
+    items: Iterable[Any],
+    prepare: Callable[[Any], PreparedSample],
+    generate: Callable[[list[Any]], list[Any]],
+    handle: Callable[[list[PreparedSample], list[Any]], None],
+    on_prepare_error: Callable[[Any, BaseException], None],
+    *,
+    batch_size: int,
+    concurrency: int,
+    workers: int,
+    depth: int,
+    max_bytes: int | None = None,
+) -> None:
+    """Prefetch -> batches of ``batch_size`` -> ``generate`` (``concurrency`` batches in
+    flight) -> ``handle`` in submission order, on the calling thread (so records are appended
+    by one thread only). An exception from ``generate`` or ``handle`` (or Ctrl-C) stops
+    everything; the batches still in flight then finish (the pool waits for them anyway) and
+    the answers they got are handled before the error propagates, so no paid-for answer is
+    lost."""
+    with ThreadPoolExecutor(concurrency, thread_name_prefix="generate") as pool:
+        inflight: deque[tuple[list[PreparedSample], Future]] = deque()
+
+        def submit(batch: list[PreparedSample]) -> None:
+            inflight.append((batch, pool.submit(generate, [p.request for p in batch])))
+            while len(inflight) >= concurrency:
+                done, fut = inflight.popleft()
+                handle(done, fut.result())
+
+        try:
+            batch: list[PreparedSample] = []
+            # closing(): an error while handling results stops the decoding pool at once
+            # rather than whenever the generator is garbage-collected.
+            stream = prefetch(
+                items,
+                prepare,
+                workers=workers,
+                depth=depth,
+                max_bytes=max_bytes,
+                size_of=request_nbytes if max_bytes is not None else None,
+            )
+            with contextlib.closing(stream):
+                for item, prep, err in stream:
+                    if err is not None:
+                        on_prepare_error(item, err)
+                        continue
+                    batch.append(prep)
+                    if len(batch) >= batch_size:
+                        submit(batch)
+                        batch = []
+            if batch:
+                submit(batch)
+            while inflight:
+                done, fut = inflight.popleft()
+                handle(done, fut.result())
+        except BaseException:
+            while inflight:
+                done, fut = inflight.popleft()
+                # Best effort: the first error is the one reported.
+                with contextlib.suppress(Exception):
+                    handle(done, fut.result())
+            raise

@@ -1,0 +1,177 @@
+"""Secrets: which names are credentials, and the one redaction every written or printed text gets.
+
+A run records its settings (``config.json``) and its errors (``failures.jsonl``, the terminal),
+and both may carry a credential: an ``api_key`` in ``--model-args``, a token in a JSON
+``extra_body``, a password in a ``base_url``, a ``?key=`` in an endpoint a library quotes back.
+Everything here works from one list of credential words (:data:`CREDENTIAL_WORDS`):
+
+* :func:`is_secret_key`: a mapping key that names a credential (``api_key``, ``hf_token``; not
+  ``max_new_tokens``);
+* :func:`drop_secrets`: a value with every such key removed and URL credentials masked (what
+  ``config.json`` records);
+* :func:`secret_values` / :func:`run_secrets`: the credential values of some options (and of the
+  credential-like environment variables), to scrub from messages;
+* :func:`redact`: a text without those values and with URL credentials masked
+  (:func:`mask_url_credentials`); the backends' ``[REDACTED]`` variant is the same function
+  with another marker (:func:`failbench_hf.eval.backends.common.redact`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Iterable, Mapping
+from typing import Any
+from urllib.parse import parse_qsl, unquote, urlsplit
+
+#: The words that make a name a credential's. A name is one of them, optionally after a prefix
+#: ending in ``_``, ``-`` or ``.`` (``hf_token``, ``x-api-key``); "max_new_tokens" is not.
+CREDENTIAL_WORDS = (
+    r"api[_\-]?key",
+    "apikey",
+    "key",
+    "token",
+    "secret",
+    "password",
+    "passwd",
+    "authorization",
+    "credentials?",
+    r"access[_\-]?key",
+    r"private[_\-]?key",
+    "signature",
+    "sig",
+)
+_WORDS = "|".join(CREDENTIAL_WORDS)
+# A mapping key (any prefix); a URL query name (a prefix of the characters a query name holds,
+# so the substitution stops at ``?`` and ``&``); an environment variable (the word anywhere,
+# followed by ``_`` or the end: ``OPENAI_API_KEY``, ``HF_TOKEN``, ``AWS_SECRET_ACCESS_KEY``).
+_SECRET_KEY = re.compile(rf"(?:.*[_\-.])?(?:{_WORDS})", re.IGNORECASE)
+_QUERY_SECRET_NAME = re.compile(rf"(?:[\w.\-]*[_\-.])?(?:{_WORDS})", re.IGNORECASE)
+_URL_QUERY_SECRET = re.compile(rf"([?&]{_QUERY_SECRET_NAME.pattern}=)[^&#\s]+", re.IGNORECASE)
+_SECRET_ENV = re.compile(rf"(?:{_WORDS})(?:_|$)", re.IGNORECASE)
+_URL_PASSWORD = re.compile(r"(://[^/@:\s]+):[^/@\s]+@")
+
+#: What a redacted secret becomes in run files and messages.
+MARKER = "***"
+
+
+def is_secret_key(key: str) -> bool:
+    """Whether a mapping key names a credential."""
+    return bool(_SECRET_KEY.fullmatch(str(key)))
+
+
+def mask_url_credentials(text: str, marker: str = MARKER) -> str:
+    """``text`` with the password of every ``scheme://user:password@host`` and every
+    credential-like query parameter (``?key=...``, ``&access_token=...``) replaced by
+    ``marker``.
+
+    Applied to every message and record a run writes or prints (an error string may quote the
+    URL it was sent to), not only to the configured ``base_url``.
+    """
+    if "://" not in text and "=" not in text:
+        return text
+    text = _URL_PASSWORD.sub(lambda m: f"{m.group(1)}:{marker}@", text)
+    return _URL_QUERY_SECRET.sub(lambda m: f"{m.group(1)}{marker}", text)
+
+
+def url_credentials(url: str | None) -> list[str]:
+    """The secret values a URL carries (password, credential-like query values), raw and
+    percent-decoded, so they can be redacted wherever a library quotes them."""
+    if not url:
+        return []
+    parts = urlsplit(str(url))
+    found = [parts.password] if parts.password else []
+    found += [
+        v
+        for k, v in parse_qsl(parts.query, keep_blank_values=False)
+        if _QUERY_SECRET_NAME.fullmatch(k)
+    ]
+    return sorted({x for v in found for x in (v, unquote(v)) if x}, key=len, reverse=True)
+
+
+def redact(text: str, secrets: Iterable[str | None], marker: str = MARKER) -> str:
+    """``text`` without any of ``secrets`` (each replaced by ``marker``) and with URL
+    credentials masked: every message and record a run writes or prints goes through here."""
+    for s in secrets:
+        if s:
+            text = text.replace(s, marker)
+    return mask_url_credentials(text, marker)
+
+
+def drop_secrets(value: Any, _memo: dict[int, Any] | None = None) -> Any:
+    """``value`` with every mapping entry whose key looks like a credential removed, and the
+    password of any ``scheme://user:password@host`` URL and any credential-like query
+    parameter (``?key=...``, ``&access_token=...``) masked.
+
+    A string holding a JSON object (``extra_body='{"api_key": ...}'`` from
+    ``--model-args``) is parsed and cleaned as the value it stands for. Each distinct container
+    is cleaned once (``_memo``), so a YAML document whose aliases share one value many times
+    costs its size, not its expanded size.
+    """
+    memo: dict[int, Any] = {} if _memo is None else _memo
+    if isinstance(value, Mapping | list):
+        key = id(value)
+        if key not in memo:
+            if isinstance(value, Mapping):
+                memo[key] = {
+                    k: drop_secrets(v, memo) for k, v in value.items() if not is_secret_key(k)
+                }
+            else:
+                memo[key] = [drop_secrets(v, memo) for v in value]
+        return memo[key]
+    if isinstance(value, str):
+        parsed = _json_container(value)
+        if parsed is not None:
+            return drop_secrets(parsed, memo)
+        return mask_url_credentials(value)
+    return value
+
+
+def _json_container(text: str) -> dict | None:
+    """The JSON object ``text`` holds (``extra_body='{...}'``), else None (most strings are not
+    JSON; a JSON list is left as the string it is: it has no keys to hold a credential)."""
+    stripped = text.strip()
+    if not stripped.startswith("{"):
+        return None
+    try:
+        parsed = json.loads(stripped)
+    except (ValueError, RecursionError):
+        return None
+    return parsed if isinstance(parsed, dict) else None
+
+
+def secret_values(value: Any, _seen: set[int] | None = None) -> list[str]:
+    """The values of every credential-like key in ``value`` (nested mappings, lists and JSON
+    strings included) and the credentials in its URLs, for scrubbing error messages."""
+    seen: set[int] = set() if _seen is None else _seen
+    found: list[str] = []
+    if isinstance(value, Mapping | list):
+        if id(value) in seen:
+            return found
+        seen.add(id(value))
+        items = value.items() if isinstance(value, Mapping) else ((None, v) for v in value)
+        for k, v in items:
+            # Short values ("1", a bool) would blank out unrelated text; they are no secret.
+            if (
+                k is not None
+                and is_secret_key(k)
+                and isinstance(v, str | int)
+                and not isinstance(v, bool)
+                and len(str(v)) >= 4
+            ):
+                found.append(str(v))
+            found += secret_values(v, seen)
+    elif isinstance(value, str):
+        parsed = _json_container(value)
+        found += secret_values(parsed, seen) if parsed is not None else url_credentials(value)
+    return found
+
+
+def run_secrets(options: Mapping[str, Any]) -> list[str]:
+    """What a run scrubs from its messages: the secret values of ``options`` and of the
+    credential-like environment variables, longest first (so a secret that contains another
+    is replaced whole)."""
+    found = secret_values(options)
+    found += [v for k, v in os.environ.items() if _SECRET_ENV.search(k) and len(v) >= 6]
+    return sorted(set(found), key=len, reverse=True)
