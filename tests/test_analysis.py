@@ -181,6 +181,40 @@ def test_ensemble_writes_a_run_scored_like_any(runs, tmp_path, capsys):
     assert main(["ensemble", str(runs["fail"]), str(runs["succ"]), "--out", str(tie)]) == 2
 
 
+def test_an_ensemble_of_partial_runs_states_its_coverage_as_eval_does(tmp_path, capsys):
+    # Issue 15: the ensemble wrote its own results.json, without the coverage and the
+    # INCOMPLETE heading that eval and merge write for a run short of its task's selection.
+    # Two copies of a --limit 10 run vote exactly that run's answers, so the ensemble must
+    # state what the run itself states.
+    partial = tmp_path / "limit10"
+    assert main(["eval", "--task", "failbench_mini", "--detector", "always-failure",
+                 "--dataset", "mini", "--limit", "10", "--no-progress", "--out", str(partial)]) == 0  # fmt: skip
+    twin = tmp_path / "twin"
+    twin.mkdir()
+    for name in ("config.json", "predictions.jsonl"):
+        (twin / name).write_bytes((partial / name).read_bytes())
+    capsys.readouterr()
+    out = tmp_path / "vote"
+    assert main(["ensemble", str(partial), str(twin), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    run_results = json.loads((partial / "results.json").read_text())
+    vote_results = json.loads((out / "results.json").read_text())
+    assert vote_results["coverage"]["complete"] is False
+    assert vote_results["coverage"]["n_scored"] == 10
+    # The same coverage, bar how each names the dataset ("mini" or the folder it resolved to).
+    for results in (run_results, vote_results):
+        results["coverage"].pop("dataset")
+    assert vote_results["coverage"] == run_results["coverage"]
+    # The same macros withheld, the same scores kept.
+    assert vote_results.keys() == run_results.keys()
+    assert vote_results["micro_ba"] == run_results["micro_ba"]
+    table = (out / "results.txt").read_text()
+    assert table.startswith("INCOMPLETE: majority vote of")
+    assert "coverage: 10 of 55 expected samples scored" in table
+    assert (partial / "results.txt").read_text().startswith("INCOMPLETE: ")
+    assert printed.count("coverage: 10 of 55") == 1  # the table's paragraph, not twice
+
+
 # --- reweight, rank, reasoning -----------------------------------------------------------------
 
 
