@@ -358,18 +358,31 @@ class TransformersBackend(Backend):
         self.trust_remote_code = as_bool("trust_remote_code", trust_remote_code)
         self.translated_from = dict(translated_from) if translated_from else None
         self._transformers_version = transformers.__version__
-
         self.adapter = str(adapter) if adapter else None
+        self._load_model(transformers)
+        self._setup_tokenizer()
+        self._setup_prompt_format()
+        # Recorded now so describe() still works after close() dropped the model.
+        self._loaded = {
+            "commit": getattr(self.model.config, "_commit_hash", None),
+            "model_class": type(self.model).__name__,
+            "dtype": str(self.model.dtype).removeprefix("torch."),
+        }
+
+    def _load_model(self, transformers: Any) -> None:
+        """Load the processor and the model (over its base, when ``model`` or ``adapter`` is a
+        LoRA adapter), on ``device``, in eval mode; refuse a checkpoint that needs its own code
+        unless ``trust_remote_code``."""
         base = self.model_name
         if self.adapter is None:
-            found = _adapter_base(transformers, self.model_name, revision)
+            found = _adapter_base(transformers, self.model_name, self.revision)
             if found is not None:
                 # The model is a bare adapter: its config names the base to load it over.
                 self.adapter, base = self.model_name, found
         self.base_model = base
-        self._refuse_remote_code(transformers, base, revision)
+        self._refuse_remote_code(transformers, base, self.revision)
 
-        common = {"revision": revision, "trust_remote_code": self.trust_remote_code}
+        common = {"revision": self.revision, "trust_remote_code": self.trust_remote_code}
         # An adapter's own revision is not the base's: the base is loaded at its default.
         base_common = common if base == self.model_name else {**common, "revision": None}
         try:
@@ -378,8 +391,8 @@ class TransformersBackend(Backend):
             )
             load: dict[str, Any] = dict(base_common)
             load["dtype"] = "auto" if self.dtype == "auto" else getattr(self._torch, self.dtype)
-            if attn_implementation:
-                load["attn_implementation"] = attn_implementation
+            if self.attn_implementation:
+                load["attn_implementation"] = self.attn_implementation
             if self.device == "auto":
                 load["device_map"] = "auto"
             self.model = transformers.AutoModelForImageTextToText.from_pretrained(base, **load)
@@ -391,6 +404,9 @@ class TransformersBackend(Backend):
             self.model.to(self.device)
         self.model.eval()
 
+    def _setup_tokenizer(self) -> None:
+        """Left padding, the pad and end-of-sequence ids generation uses, and the special
+        tokens that are reasoning tags (kept when decoding)."""
         self.tokenizer = getattr(self.processor, "tokenizer", None)
         if self.tokenizer is None:
             raise BackendError(f"the processor of {self.model_name!r} has no tokenizer")
@@ -414,6 +430,10 @@ class TransformersBackend(Backend):
             for token_id, token in getattr(self.tokenizer, "added_tokens_decoder", {}).items()
             if token.special and _REASONING_TAG.fullmatch(token.content)
         }
+
+    def _setup_prompt_format(self) -> None:
+        """Settle ``prompt_format=auto`` (chat when the processor has a template) and check that
+        a plain prompt can be made (frames, and an image token to stand for each)."""
         if self.prompt_format == "auto":
             has_template = bool(getattr(self.processor, "chat_template", None))
             self.prompt_format = "chat" if has_template else "plain"
@@ -430,12 +450,6 @@ class TransformersBackend(Backend):
                     f"the processor of {self.model_name!r} names no image token, which "
                     "prompt_format=plain needs"
                 )
-        # Recorded now so describe() still works after close() dropped the model.
-        self._loaded = {
-            "commit": getattr(self.model.config, "_commit_hash", None),
-            "model_class": type(self.model).__name__,
-            "dtype": str(self.model.dtype).removeprefix("torch."),
-        }
 
     def _refuse_remote_code(self, transformers: Any, model: str, revision: str | None) -> None:
         """Stop before loading a checkpoint that only its own code can load (an ``auto_map``
