@@ -15,17 +15,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..eval.merge import merge_runs
-    from ..eval.predictions import PredictionsFormatError, read_predictions
+    from ..eval.predictions import PredictionsFormatError
     from ..eval.rundir import RunError
-    from ..tables import format_results_table, subset_counts
 
     try:
         summary = merge_runs(args.runs, args.out)
     except (RunError, PredictionsFormatError, OSError) as exc:
         print(f"failbench merge: {exc}", file=sys.stderr)
         return 2
-    counts = subset_counts(read_predictions(summary.out))
-    print(format_results_table(summary.results, title=f"merged: {summary.out}", counts=counts))
+    # What results.txt says: an incomplete merge is headed so, as eval and ensemble head theirs.
+    print(summary.table)
     if summary.missing_shards:
         print(
             f"note: shard(s) {summary.missing_shards} are not among the merged runs;"

@@ -52,6 +52,8 @@ class MergeSummary:
     results: dict[str, Any]
     # Run directory -> samples its last run left pending (failed requests or media).
     pending: dict[str, int]
+    #: The table written to results.txt (headed INCOMPLETE, with its coverage, when it is).
+    table: str = ""
 
 
 def _read_config(run: Path) -> dict[str, Any]:
@@ -166,8 +168,8 @@ def _merge_locked(dirs: list[Path], out: Path) -> MergeSummary:
     results = score_records(records, invalid_policy(configs[0]))
     # Shards that do not add up to the task's selection make an incomplete run, said as
     # `failbench score` says it (write_results, the recipe eval and ensemble use too).
-    write_results(out, results, records, f"merged: {out}", join_path(out))
-    return MergeSummary(out, len(records), shards, missing, results, pending)
+    table = write_results(out, results, records, f"merged: {out}", join_path(out))
+    return MergeSummary(out, len(records), shards, missing, results, pending, table)
 
 
 def _check_against_dataset(dirs: list[Path]) -> None:

@@ -318,6 +318,20 @@ def test_merge_reports_shards_with_pending_samples(tiny_dataset, tmp_path, capsy
     assert "1 pending sample(s)" in capsys.readouterr().err
 
 
+def test_merge_prints_the_table_it_writes(tiny_dataset, tmp_path, capsys):
+    # A merge of one shard of two is incomplete: the command says so as results.txt does,
+    # heading and coverage paragraph included (it used to print an unheaded table).
+    from failbench_hf.cli import main
+
+    run(tiny_dataset, tmp_path / "s0", shard=(0, 2))
+    capsys.readouterr()
+    assert main(["merge", str(tmp_path / "s0"), "--out", str(tmp_path / "m")]) == 0
+    printed = capsys.readouterr().out
+    written = (tmp_path / "m" / "results.txt").read_text()
+    assert written.startswith("INCOMPLETE: merged: ") and "coverage: " in written
+    assert printed.startswith(written)
+
+
 def test_merge_refuses_overlap_and_mismatch(tiny_dataset, tmp_path):
     run(tiny_dataset, tmp_path / "a0", shard=(0, 2))
     run(tiny_dataset, tmp_path / "full")
