@@ -118,8 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
+    from failbench_hf.eval.join import JoinError
     from failbench_hf.hub import DEFAULT_DATASET_REPO
-    from failbench_hf.labels import JoinError
     from failbench_hf.leaderboard import SubmissionError
 
     folder = Path(args.folder)
