@@ -33,8 +33,8 @@ from pathlib import Path
 from typing import Any
 
 from ..media import MediaError
-from .backends.base import Backend, BackendError, ModelResponse, RequestFailure
-from .backends.factory import make_backend
+from .backends.base import Backend, ModelResponse, RequestFailure
+from .backends.factory import localizer_backend, make_backend
 from .backends.registry import backend_takes
 from .dataset import DatasetHandle, RunError, open_dataset, select_samples, shard_from_env
 from .join import join, reference_of
@@ -64,7 +64,6 @@ from .tasks import (
     DetectorConfig,
     TaskConfig,
     TransformConfig,
-    bundled_names,
     load_detector,
     load_task,
 )
@@ -252,28 +251,6 @@ def _shard_note(out: Path, shard: tuple[int, int]) -> str:
     )
 
 
-def _localizer_backend(task: TaskConfig, n: int, loc: DetectorConfig) -> Backend:
-    """The localizer's backend, or a BackendError that says which transform needs it and how
-    to pick another localizer."""
-    try:
-        return make_backend(loc)
-    except BackendError as exc:
-        others = []
-        for name in bundled_names("detector"):
-            with contextlib.suppress(Exception):
-                other = load_detector(name)
-                if name != loc.name and other.backend in ("openai", "gemini", "vllm"):
-                    others.append(f"{name} ({other.backend})")
-        raise BackendError(
-            f"task {task.name!r}: transforms[{n}] (localize_crop) draws its boxes with the"
-            f" localizer {loc.name!r}, which cannot start: {exc}. The localizer runs before the"
-            " detector, so the task needs it. Provide what it needs, or pick another localizer:"
-            f" copy {task.source} and set transforms[{n}].localizer to another detector, a YAML"
-            f" path or a bundled name ({', '.join(others[:6]) or 'see tasks/detectors'}), with"
-            f" transforms[{n}].model_args for its settings (e.g. model and base_url)"
-        ) from exc
-
-
 # --- execute: the run folder, locked, checked, then written ------------------------------------
 
 
@@ -337,7 +314,7 @@ def _start_localizers(plan: RunPlan, started: list[Backend]) -> None:
     """Start each localize_crop transform's localizer and put the transform in the solver;
     each backend is added to ``started`` at once, so it is closed whatever fails next."""
     for n, (transform, loc) in enumerate(plan.localizers):
-        loc_backend = _localizer_backend(plan.task, n, loc)
+        loc_backend = localizer_backend(plan.task, n, loc)
         started.append(loc_backend)
         # One box file per transform, so chained transforms never share entries.
         name = LOCALIZATIONS_FILE if n == 0 else f"localizations-{n}.jsonl"
@@ -377,15 +354,9 @@ def _evaluate(
 ) -> None:
     """Ask ``backend`` for every pending sample; answers go to ``store``, failures to the
     failure log (:class:`.rundir.FailureLog`) and ``summary``."""
-    opts, task, detector, data, solver = plan.opts, plan.task, plan.detector, plan.data, plan.solver
+    opts, data, solver = plan.opts, plan.data, plan.solver
+    # Opened (and so emptied) even with nothing to ask: the old failures are retried now.
     with FailureLog(summary.out, plan.secrets) as log:
-
-        def failed(
-            sid: str, subset: str, stage: str, error: str, attempts: int, retryable: bool = True
-        ) -> None:
-            summary.failures.append(log.record(sid, subset, stage, error, attempts, retryable))
-            summary.n_failed += 1
-
         if not pending or backend is None:
             return
         batch_size = max(1, int(getattr(backend, "batch_size", 1) or 1))
@@ -395,73 +366,93 @@ def _evaluate(
         # this count (a 4K sample is ~1 GB of frames).
         depth = opts.prefetch_depth or max(4, 2 * opts.prefetch_workers, batch_size)
         max_bytes = int(opts.prefetch_mb * 2**20) if opts.prefetch_mb else None
-        bar = _progress(opts.progress, summary.n_selected, summary.n_done_before, task, detector)
+        bar = _progress(
+            opts.progress, summary.n_selected, summary.n_done_before, plan.task, plan.detector
+        )
+        outcomes = _Outcomes(plan, store, log, summary, bar)
 
         def prepare(i: int) -> PreparedSample:
             return solver.prepare(data.dataset[i])
-
-        def handle(batch: list[PreparedSample], results: list[Any]) -> None:
-            if len(results) != len(batch):
-                raise RunError(
-                    f"backend {detector.backend!r} returned {len(results)} results for"
-                    f" {len(batch)} requests"
-                )
-            for prep, res in zip(batch, results, strict=True):
-                if isinstance(res, RequestFailure):
-                    failed(
-                        prep.sample_id,
-                        prep.subset,
-                        "request",
-                        res.error,
-                        res.attempts,
-                        res.retryable,
-                    )
-                elif isinstance(res, ModelResponse) and not isinstance(res.text, str):
-                    # A reply whose text is not text is a failed request for this sample.
-                    failed(
-                        prep.sample_id, prep.subset, "request",
-                        f"the backend returned a {type(res.text).__name__} as the answer text,"
-                        " not a string", res.attempts,
-                    )  # fmt: skip
-                elif isinstance(res, ModelResponse):
-                    store.append(_record(prep, res, solver))
-                    summary.n_new += 1
-                else:
-                    raise RunError(
-                        f"backend {detector.backend!r} returned {type(res).__name__} for"
-                        f" sample {prep.sample_id!r}; expected ModelResponse/RequestFailure"
-                    )
-                bar.update(1)
-
-        def on_prepare_error(i: int, err: BaseException) -> None:
-            sid = data.sample_ids[i]
-            message = str(err) if isinstance(err, MediaError) else repr(err)
-            if sid not in message:
-                message = f"sample {sid!r}: {message}"
-            failed(
-                sid,
-                data.subsets[i],
-                getattr(err, "stage", "prepare"),
-                message,
-                getattr(err, "attempts", 1),
-            )
-            bar.update(1)
 
         try:
             drive(
                 pending,
                 prepare,
                 backend.generate,
-                handle,
-                on_prepare_error,
+                outcomes.batch_done,
+                outcomes.prepare_failed,
                 batch_size=batch_size,
-                concurrency=_batches_in_flight(opts, detector),
+                concurrency=_batches_in_flight(opts, plan.detector),
                 workers=opts.prefetch_workers,
                 depth=depth,
                 max_bytes=max_bytes,
             )
         finally:
             bar.close()
+
+
+class _Outcomes:
+    """Where each sample's outcome goes, on the calling thread: an answer is parsed and
+    appended to the store, a failed request or preparation to the failure log; each is counted
+    in the summary and on the progress bar."""
+
+    def __init__(
+        self,
+        plan: RunPlan,
+        store: PredictionStore,
+        log: FailureLog,
+        summary: RunSummary,
+        bar: Any,
+    ) -> None:
+        self.plan, self.store, self.log, self.summary, self.bar = plan, store, log, summary, bar
+
+    def failed(
+        self, sid: str, subset: str, stage: str, error: str, attempts: int, retryable: bool = True
+    ) -> None:
+        self.summary.failures.append(
+            self.log.record(sid, subset, stage, error, attempts, retryable)
+        )
+        self.summary.n_failed += 1
+
+    def batch_done(self, batch: list[PreparedSample], results: list[Any]) -> None:
+        """A batch's results: each a ModelResponse (an answer) or a RequestFailure."""
+        backend = self.plan.detector.backend
+        if len(results) != len(batch):
+            raise RunError(
+                f"backend {backend!r} returned {len(results)} results for {len(batch)} requests"
+            )
+        for prep, res in zip(batch, results, strict=True):
+            if isinstance(res, RequestFailure):
+                self.failed(
+                    prep.sample_id, prep.subset, "request", res.error, res.attempts, res.retryable
+                )
+            elif isinstance(res, ModelResponse) and not isinstance(res.text, str):
+                # A reply whose text is not text is a failed request for this sample.
+                self.failed(
+                    prep.sample_id, prep.subset, "request",
+                    f"the backend returned a {type(res.text).__name__} as the answer text,"
+                    " not a string", res.attempts,
+                )  # fmt: skip
+            elif isinstance(res, ModelResponse):
+                self.store.append(_record(prep, res, self.plan.solver))
+                self.summary.n_new += 1
+            else:
+                raise RunError(
+                    f"backend {backend!r} returned {type(res).__name__} for"
+                    f" sample {prep.sample_id!r}; expected ModelResponse/RequestFailure"
+                )
+            self.bar.update(1)
+
+    def prepare_failed(self, i: int, err: BaseException) -> None:
+        """A sample whose media (or prompt) could not be prepared: a failure, never asked."""
+        data = self.plan.data
+        sid = data.sample_ids[i]
+        message = str(err) if isinstance(err, MediaError) else repr(err)
+        if sid not in message:
+            message = f"sample {sid!r}: {message}"
+        stage = getattr(err, "stage", "prepare")
+        self.failed(sid, data.subsets[i], stage, message, getattr(err, "attempts", 1))
+        self.bar.update(1)
 
 
 def _batches_in_flight(opts: RunOptions, detector: DetectorConfig) -> int:

@@ -1,16 +1,26 @@
 """A detector's backend, constructed: the detector config's ``model`` + ``backend_options``.
 
-:func:`make_backend` is what the runner (and the benchmarks) call; the registry
-(:mod:`.registry`) maps the backend's name to its class. It lives apart from the registry because
-it reads detector configs (:mod:`failbench_hf.eval.tasks`), and the task loader asks the
-registry which backend names exist: the two in one module would import each other.
+:func:`make_backend` is what the runner (and the benchmarks) call, and :func:`localizer_backend`
+the same for a ``localize_crop`` transform's localizer, with an error that says how to pick
+another; the registry (:mod:`.registry`) maps a backend's name to its class. This lives apart
+from the registry because it reads detector configs (:mod:`failbench_hf.eval.tasks`), and the
+task loader asks the registry which backend names exist: in one module the two would import
+each other.
 """
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 
-from ..tasks import DetectorConfig, TaskConfigError, load_yaml_with_includes
+from ..tasks import (
+    DetectorConfig,
+    TaskConfig,
+    TaskConfigError,
+    bundled_names,
+    load_detector,
+    load_yaml_with_includes,
+)
 from .base import Backend, BackendError
 from .registry import backend_class, backend_takes, create_backend, require
 
@@ -65,3 +75,25 @@ def _declared_backend(detector: DetectorConfig) -> str | None:
         return load_yaml_with_includes(detector.source).get("backend")
     except TaskConfigError:
         return None
+
+
+def localizer_backend(task: TaskConfig, n: int, loc: DetectorConfig) -> Backend:
+    """The backend of ``task``'s ``transforms[n]`` localizer ``loc``, or a BackendError that
+    says which transform needs it and how to pick another localizer."""
+    try:
+        return make_backend(loc)
+    except BackendError as exc:
+        others = []
+        for name in bundled_names("detector"):
+            with contextlib.suppress(Exception):
+                other = load_detector(name)
+                if name != loc.name and other.backend in ("openai", "gemini", "vllm"):
+                    others.append(f"{name} ({other.backend})")
+        raise BackendError(
+            f"task {task.name!r}: transforms[{n}] (localize_crop) draws its boxes with the"
+            f" localizer {loc.name!r}, which cannot start: {exc}. The localizer runs before the"
+            " detector, so the task needs it. Provide what it needs, or pick another localizer:"
+            f" copy {task.source} and set transforms[{n}].localizer to another detector, a YAML"
+            f" path or a bundled name ({', '.join(others[:6]) or 'see tasks/detectors'}), with"
+            f" transforms[{n}].model_args for its settings (e.g. model and base_url)"
+        ) from exc
