@@ -96,7 +96,8 @@ def resume_command(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..eval.backends.base import BackendError
     from ..eval.dataset import RunError, parse_shard
-    from ..eval.predictions import PredictionsFormatError
+    from ..eval.predictions import PREDICTIONS_FILE, PredictionsFormatError
+    from ..eval.rundir import FAILURES_FILE
     from ..eval.runner import RunInterrupted, RunOptions, run_eval
     from ..eval.secrets import redact
     from ..eval.tasks import TaskConfigError, parse_model_args
@@ -123,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
         s = stop.summary
         print(
             f"\nfailbench eval: interrupted; {s.n_done_before + s.n_new} of {s.n_selected} samples"
-            f" done ({s.n_new} this run), saved in {s.out / 'predictions.jsonl'}. Resume with:\n"
+            f" done ({s.n_new} this run), saved in {s.out / PREDICTIONS_FILE}. Resume with:\n"
             f"  {resume_command(args)}",
             file=sys.stderr,
         )
@@ -142,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
     if summary.pending:
         print(
             f"failbench eval: {summary.pending} sample(s) pending ({summary.n_failed} failed this"
-            f" run, see {summary.out / 'failures.jsonl'}); rerun the same command to retry them",
+            f" run, see {summary.out / FAILURES_FILE}); rerun the same command to retry them",
             file=sys.stderr,
         )
         for f in summary.failures[:5]:

@@ -16,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..eval.merge import merge_runs
     from ..eval.predictions import PredictionsFormatError
-    from ..eval.rundir import RunError
+    from ..eval.rundir import FAILURES_FILE, RunError
 
     try:
         summary = merge_runs(args.runs, args.out)
@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
         )
     for run, n in summary.pending.items():
         print(
-            f"note: {run} has {n} pending sample(s) (see its failures.jsonl); rerun that shard"
+            f"note: {run} has {n} pending sample(s) (see its {FAILURES_FILE}); rerun that shard"
             " and merge again for the full result",
             file=sys.stderr,
         )

@@ -505,7 +505,7 @@ def join_path(
     context = run_context(file.parent)
     if dataset is None and context is None:
         raise JoinError(
-            f"{file}: no run config.json beside it, so no dataset to take labels from;"
+            f"{file}: no run {CONFIG_FILE} beside it, so no dataset to take labels from;"
             " give --dataset (mini, a directory or a Hub id)"
         )
     ds = dataset or context.dataset

@@ -174,7 +174,7 @@ def split_lines(path: Path) -> tuple[list[tuple[int, bytes]], int | None]:
     """The non-blank lines of a JSON Lines file with their numbers, and the number of a torn
     last line (written without its newline: a write cut short by a crash), which is not
     among them; None when the file is complete. The one line splitter of every reader of
-    predictions (the runner's records, ``labels.read_answers`` for scores and submissions)."""
+    predictions (the runner's records, :func:`read_answers` for scores and submissions)."""
     lines = path.read_bytes().split(b"\n")
     tail = lines.pop()  # after the last newline: b"" for a complete file
     torn = len(lines) + 1 if tail.strip() else None
