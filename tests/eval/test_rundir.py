@@ -1,0 +1,111 @@
+"""The run folder's one reader and one writer, the one line check, the one redaction (issue 15).
+
+Each rule has one implementation; these tests hold the callers to it: every command that reads a
+run's ``config.json`` names a damaged one the same way, a predictions line is refused with the
+same words by the run's reader and by the scorer's, and the run files and the backends redact
+with one list of credential names (each with its own marker).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from failbench_hf.cli import main
+from failbench_hf.eval.backends import common
+from failbench_hf.eval.predictions import (
+    PredictionRecord,
+    PredictionsFormatError,
+    read_answers,
+    read_predictions,
+)
+from failbench_hf.eval.rundir import CONFIG_FILE, RunError, read_run_config
+from failbench_hf.eval.runner import RunOptions, run_eval
+from failbench_hf.eval.secrets import drop_secrets, is_secret_key, mask_url_credentials, redact
+
+
+def _run(dataset, out):
+    run_eval(
+        RunOptions(
+            task="failbench",
+            detector="always-failure",
+            out=out,
+            dataset=str(dataset),
+            progress=False,
+            print_table=False,
+        )
+    )
+    return out
+
+
+def test_read_run_config_has_one_error_contract(tmp_path):
+    assert read_run_config(tmp_path, missing_ok=True) is None
+    with pytest.raises(RunError, match=r"not a run directory \(no config\.json\)"):
+        read_run_config(tmp_path)
+    (tmp_path / CONFIG_FILE).write_text('{"task": {"name": "t", "config": {}}}')
+    with pytest.raises(RunError, match=rf"{tmp_path / CONFIG_FILE}: not a run config \(missing"):
+        read_run_config(tmp_path, missing_ok=True)  # present but damaged: never None
+    (tmp_path / CONFIG_FILE).write_bytes(b"\xff{")
+    with pytest.raises(RunError, match=r"config\.json: not a run config \(not valid JSON"):
+        read_run_config(tmp_path)
+
+
+def test_every_reader_names_a_damaged_config_alike(tiny_dataset, tmp_path, capsys):
+    run = _run(tiny_dataset, tmp_path / "r")
+    (run / CONFIG_FILE).write_text(json.dumps({"task": {"name": "t"}}))
+    expected = f"{run / CONFIG_FILE}: not a run config"
+    for argv in (
+        ["score", str(run)],
+        ["report", str(run), "--out", str(tmp_path / "r.html")],
+        ["merge", str(run), "--out", str(tmp_path / "m")],
+        ["ensemble", str(run), str(run), "--out", str(tmp_path / "e")],
+    ):
+        assert main(argv) == 2, argv
+        assert expected in capsys.readouterr().err, argv
+
+
+def test_one_line_check_for_records_and_answers(tmp_path):
+    path = tmp_path / "predictions.jsonl"
+    line = {"sample_id": "s/1", "subset": "reflect", "label": 1, "prediction": 2}
+    path.write_text(json.dumps(line) + "\n")
+    with pytest.raises(PredictionsFormatError) as record_error:
+        read_predictions(path)
+    assert read_answers(path).problems == [str(record_error.value)]
+    assert "sample 's/1': prediction must be 0 (failure), 1 (success) or -1" in str(
+        record_error.value
+    )
+    # A record also needs the fields a run writes; an answer (a submission) does not.
+    with pytest.raises(PredictionsFormatError, match="sample 's/1' has no label"):
+        PredictionRecord.from_dict({"sample_id": "s/1", "subset": "reflect", "prediction": 1}, "x")
+
+
+def test_a_repeated_id_is_named_with_both_lines_by_both_readers(tmp_path):
+    path = tmp_path / "predictions.jsonl"
+    line = json.dumps({"sample_id": "s/1", "subset": "reflect", "label": 1, "prediction": 1})
+    path.write_text(f"{line}\n{line}\n")
+    message = f"{path}:2: sample 's/1' appears twice (lines 1 and 2)"
+    assert read_answers(path).problems == [message]
+    with pytest.raises(PredictionsFormatError) as exc:
+        read_predictions(path)
+    assert str(exc.value) == message
+
+
+def test_one_list_of_credential_names_for_keys_and_urls():
+    # The key list and the URL query names are one list: what config.json drops is what a
+    # URL quoted in an error message has masked.
+    for name in ("api_key", "hf_token", "passwd", "authorization", "x-signature"):
+        assert is_secret_key(name)
+        assert (
+            mask_url_credentials(f"https://h/p?{name}=s3cr3t&n=1") == f"https://h/p?{name}=***&n=1"
+        )
+    assert not is_secret_key("max_new_tokens")
+    assert drop_secrets({"model": "m", "passwd": "x"}) == {"model": "m"}
+
+
+def test_one_redaction_with_each_callers_marker():
+    text = "key abcdef at https://u:pw1234@host/v1?key=abcdef"
+    assert redact(text, ["abcdef"]) == "key *** at https://u:***@host/v1?key=***"
+    assert common.redact(text, ["abcdef", None]) == (
+        "key [REDACTED] at https://u:[REDACTED]@host/v1?key=[REDACTED]"
+    )
