@@ -10,7 +10,9 @@ Run directory (DESIGN section 6)::
                            never answers, retried on the next run (:class:`FailureLog`)
     RUN/results.json       the score() dict over every finished sample, written atomically
     RUN/results.txt        the same as the paper-style table (what the run prints)
-    RUN/.lock              held while a command writes the folder (:mod:`.runlock`, :class:`RunFolder`)
+    RUN/localizations*.jsonl  a localize_crop transform's boxes (:mod:`.transforms`)
+    RUN/.failbench-eval.lock  held while eval or merge writes the folder (:mod:`.runlock`,
+                           taken by :class:`RunFolder`)
 
 ``config.json`` is read by :func:`read_run_config` only (one check, one error: a RunError
 naming the file) and written by :func:`write_config` only; ``results.json`` and ``results.txt``
