@@ -53,7 +53,7 @@ def ready_subsets() -> list[str]:
         n
         for n in sources.available()
         if importlib.util.find_spec(f"failbench_hf.fixtures.{n}")
-        and importlib.util.find_spec(f"failbench_hf.build.rules.{n}")
+        and importlib.util.find_spec(f"failbench_hf.builder.rules.{n}")
         and (n != "roboarena" or importlib.util.find_spec("failbench_hf.sources.roboreward"))
     ]
 
@@ -136,14 +136,14 @@ def child(root: str, out: str, workers: int, subsets: list[str]) -> None:
     """Run one build and print a JSON line of measurements."""
     import importlib
 
-    from failbench_hf.build.builder import build
+    from failbench_hf.builder.pipeline import build
 
     # The builder imports the emitter (pyarrow, datasets), the adapters (h5py, PyAV...) and the
     # rules lazily; import them now so the baseline holds the libraries and "growth" is data.
-    importlib.import_module("failbench_hf.build.emit")
+    importlib.import_module("failbench_hf.builder.emit")
     for name in subsets:
         importlib.import_module(f"failbench_hf.sources.{name}")
-        importlib.import_module(f"failbench_hf.build.rules.{name}")
+        importlib.import_module(f"failbench_hf.builder.rules.{name}")
     base = current_rss_kb()
     t = time.perf_counter()
     result = build(root, out, subsets=subsets, workers=workers, progress=False)

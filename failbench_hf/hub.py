@@ -49,7 +49,7 @@ _PARQUET_MAGIC = b"PAR1"
 
 
 def _manifest_name() -> str:
-    from .build.manifest import MANIFEST_NAME
+    from .builder.manifest import MANIFEST_NAME
 
     return MANIFEST_NAME
 

@@ -188,7 +188,7 @@ class Reference:
 
 
 def _view_filter_solver(task: Any, detector: Any | None) -> Any:
-    from .build.mini import cache_root
+    from .builder.mini import cache_root
     from .eval.solver import Solver
     from .eval.tasks import load_detector
 
@@ -207,7 +207,7 @@ def _folder_state(dataset: str) -> tuple[Any, ...] | None:
     """A local dataset folder's files with sizes and mtimes (any change changes it), or None
     for a Hub id (never cached here: ``datasets`` keeps its own cache of downloads)."""
     if dataset == "mini":
-        from .build.mini import ensure_mini_dataset
+        from .builder.mini import ensure_mini_dataset
 
         folder = ensure_mini_dataset()
     else:

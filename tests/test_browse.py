@@ -99,7 +99,7 @@ def mini(tmp_path_factory):
     cache = tmp_path_factory.mktemp("cache")
     old = os.environ.get("FAILBENCH_CACHE")
     os.environ["FAILBENCH_CACHE"] = str(cache)
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     path = ensure_mini_dataset()
     rows = list(datasets.load_dataset(str(path), split="test"))

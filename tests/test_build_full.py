@@ -17,11 +17,11 @@ import datasets
 import pytest
 
 from failbench_hf import fixtures, sources
-from failbench_hf.build import builder
-from failbench_hf.build.manifest import ManifestError, load_manifest
-from failbench_hf.build.rows import MediaCheckError
-from failbench_hf.build.rules import rule_for
-from failbench_hf.build.sampling import ShortfallError
+from failbench_hf.builder import pipeline as builder
+from failbench_hf.builder.manifest import ManifestError, load_manifest
+from failbench_hf.builder.rows import MediaCheckError
+from failbench_hf.builder.rules import rule_for
+from failbench_hf.builder.sampling import ShortfallError
 from failbench_hf.cli import main as cli_main
 from failbench_hf.sources.base import FileMedia, SourceFormatError
 from failbench_hf.subsets import SUBSETS, TOTAL_FAILURE, TOTAL_N, TOTAL_SUCCESS
@@ -32,7 +32,7 @@ def _ready() -> list[str]:
         n
         for n in sources.available()
         if importlib.util.find_spec(f"failbench_hf.fixtures.{n}") is not None
-        and importlib.util.find_spec(f"failbench_hf.build.rules.{n}") is not None
+        and importlib.util.find_spec(f"failbench_hf.builder.rules.{n}") is not None
         # roboarena's overlap check needs roboreward's release beside it
         and (n != "roboarena" or importlib.util.find_spec("failbench_hf.sources.roboreward"))
     ]
@@ -166,7 +166,7 @@ def test_exclusion_is_replaced_within_its_stratum(full_root, tmp_path):
     excl = tmp_path / "rejected.txt"
     excl.write_text("# review\n" + "".join(f"{c.sample_id}  # bad\n" for c in victims))
     base = builder.plan_build(full_root, name, seed=0, progress=False).subsets[0]
-    from failbench_hf.build.manifest import read_exclude_file
+    from failbench_hf.builder.manifest import read_exclude_file
 
     plan = builder.plan_build(
         full_root, name, seed=0, exclude=read_exclude_file(excl), progress=False
@@ -364,7 +364,7 @@ def test_cli_exclude_then_manifest_rebuild(full_root, tmp_path, capsys):
 
 
 def test_no_id_media_name_or_provenance_of_the_full_build_reveals_a_label(built):
-    from failbench_hf.build.leaks import dataset_rows, find_leaks
+    from failbench_hf.builder.leaks import dataset_rows, find_leaks
 
     rows = dataset_rows(built.out_dir)
     assert len(rows) == 2197

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from failbench_hf.build.manifest import ManifestError, load_manifest, read_exclude_file
+from failbench_hf.builder.manifest import ManifestError, load_manifest, read_exclude_file
 from failbench_hf.cli import main
 
 

@@ -11,8 +11,8 @@ import datasets
 import pytest
 
 from failbench_hf import sources
-from failbench_hf.build import mini
-from failbench_hf.build.manifest import load_manifest
+from failbench_hf.builder import mini
+from failbench_hf.builder.manifest import load_manifest
 from failbench_hf.cli import main as cli_main
 from failbench_hf.subsets import SUBSETS
 

@@ -1,6 +1,6 @@
 """A build never destroys a user's files: what --out may be, and cleanup after crashed builds.
 
-Each case here destroyed or leaked files before :mod:`failbench_hf.build.outdir` existed:
+Each case here destroyed or leaked files before :mod:`failbench_hf.builder.outdir` existed:
 ``--out`` pointed at a thesis folder, at ``.`` or at the sources root was moved aside and deleted;
 a SIGKILLed build left ``.DIR.tmp-*`` behind for ever; on a full disk the cleanup itself raised
 (closing a parquet writer flushes a footer), so the temporary folder stayed and kept the disk full.
@@ -22,9 +22,9 @@ import pyarrow.parquet as pq
 import pytest
 from rowfactory import make_row, small_benchmark
 
-from failbench_hf.build import outdir
-from failbench_hf.build.emit import EmitError, write_dataset
-from failbench_hf.build.outdir import MARKER_NAME, OutDirError
+from failbench_hf.builder import outdir
+from failbench_hf.builder.emit import EmitError, write_dataset
+from failbench_hf.builder.outdir import MARKER_NAME, OutDirError
 from failbench_hf.cli import main
 
 REPO = Path(__file__).resolve().parent.parent
@@ -125,7 +125,7 @@ _CHILD = textwrap.dedent(
     import sys, time
     from pathlib import Path
     from rowfactory import small_benchmark
-    from failbench_hf.build.emit import write_dataset
+    from failbench_hf.builder.emit import write_dataset
 
     out, ready = Path(sys.argv[1]), Path(sys.argv[2])
 

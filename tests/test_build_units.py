@@ -15,16 +15,16 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from failbench_hf.build import builder
-from failbench_hf.build.builder import BuildError, BuildPlan, RegistryCountError, SubsetSelection
-from failbench_hf.build.manifest import (
+from failbench_hf.builder import pipeline as builder
+from failbench_hf.builder.manifest import (
     Manifest,
     ManifestEntry,
     ManifestError,
     load_manifest,
     read_exclude_file,
 )
-from failbench_hf.build.rows import MediaCheckError, candidate_to_row, media_basename, ordered_map
+from failbench_hf.builder.pipeline import BuildError, BuildPlan, RegistryCountError, SubsetSelection
+from failbench_hf.builder.rows import MediaCheckError, candidate_to_row, media_basename, ordered_map
 from failbench_hf.fixtures._common import clip, jpg, png
 from failbench_hf.schema import validate_row
 from failbench_hf.sources.base import Candidate, FileMedia, LoadedMedia, View
@@ -374,7 +374,7 @@ def test_exclusions_other_subsets_pass_typos_fail():
 
 
 def test_a_rule_refusing_its_pool_is_a_build_error_naming_the_subset(tmp_path, monkeypatch):
-    from failbench_hf.build.sampling import SamplingRule
+    from failbench_hf.builder.sampling import SamplingRule
 
     def refuse(pool, seed):
         raise ValueError("phail: the pool gives 31 successes, more than the frozen 13")

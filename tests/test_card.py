@@ -18,14 +18,14 @@ import datasets
 import pyarrow.parquet as pq
 import pytest
 
-from failbench_hf.build.card import LICENSE_LINK, LICENSE_NAME, SOURCE_LICENCES, citation
+from failbench_hf.builder.card import LICENSE_LINK, LICENSE_NAME, SOURCE_LICENCES, citation
 from failbench_hf.hub import read_front_matter
 from failbench_hf.subsets import SUBSETS
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     return ensure_mini_dataset(tmp_path_factory.mktemp("mini"))
 

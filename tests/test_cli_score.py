@@ -128,7 +128,7 @@ def test_a_torn_last_line_is_reported(run_copy, capsys):
 
 
 def test_a_dataset_lacking_subsets_gives_no_macro(tmp_path, capsys):
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     only_phail = ensure_mini_dataset(subsets=["phail"])
     run = tmp_path / "run"

@@ -9,7 +9,7 @@ import datasets
 import pytest
 from rowfactory import make_row, small_benchmark
 
-from failbench_hf.build.emit import EmitError, write_dataset
+from failbench_hf.builder.emit import EmitError, write_dataset
 from failbench_hf.schema import RowValidationError
 from failbench_hf.subsets import SUBSETS
 

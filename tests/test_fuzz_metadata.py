@@ -40,11 +40,11 @@ import pytest
 import yaml
 
 from failbench_hf import fixtures
-from failbench_hf.build import builder
-from failbench_hf.build.builder import BuildError
-from failbench_hf.build.manifest import ManifestError
-from failbench_hf.build.rows import MediaCheckError, candidate_to_row
-from failbench_hf.build.sampling import ShortfallError
+from failbench_hf.builder import pipeline as builder
+from failbench_hf.builder.manifest import ManifestError
+from failbench_hf.builder.pipeline import BuildError
+from failbench_hf.builder.rows import MediaCheckError, candidate_to_row
+from failbench_hf.builder.sampling import ShortfallError
 from failbench_hf.media import MediaError
 from failbench_hf.schema import validate_row
 from failbench_hf.sources.base import SourceFormatError

@@ -3,7 +3,7 @@
 The fixtures reproduce the releases' outcome-named files (simplerenv's ``success_obj_...mp4``,
 RoboReward's ``..._attempt_1_score_2.mp4``, Robometer's ``libero_failure_rfm`` repo, ...); the
 embedded mini dataset is built from them by the real builder, and every row of all 14 subsets is
-scanned by :func:`failbench_hf.build.leaks.find_leaks`. The unit tests below show the scanner
+scanned by :func:`failbench_hf.builder.leaks.find_leaks`. The unit tests below show the scanner
 itself finds a planted leak and passes what predicts nothing.
 """
 
@@ -12,8 +12,8 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from failbench_hf.build.leaks import LABEL_ATTRIBUTES, dataset_rows, find_leaks
-from failbench_hf.build.mini import ensure_mini_dataset
+from failbench_hf.builder.leaks import LABEL_ATTRIBUTES, dataset_rows, find_leaks
+from failbench_hf.builder.mini import ensure_mini_dataset
 from failbench_hf.subsets import SUBSETS
 
 

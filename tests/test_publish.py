@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 from rowfactory import small_benchmark
 
-from failbench_hf.build.emit import write_dataset
+from failbench_hf.builder.emit import write_dataset
 from failbench_hf.hub import STAGED_MARKER, PublishError, check_dataset_folder, stage_metric
 
 REPO = Path(__file__).resolve().parents[1]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from failbench_hf.build.sampling import (
+from failbench_hf.builder.sampling import (
     SamplingRule,
     ShortfallError,
     allocate_evenly,

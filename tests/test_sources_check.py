@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from failbench_hf import fixtures, sources
-from failbench_hf.build.check import check_sources, format_report
+from failbench_hf.builder.check import check_sources, format_report
 from failbench_hf.cli import main
 from failbench_hf.sources.base import FileMedia, LoadedMedia, UnrecognisedValueError
 
@@ -106,7 +106,7 @@ def test_bad_arguments(tmp_path, capsys):
 
 
 def test_the_file_walk_survives_a_symlink_loop(tmp_path):
-    from failbench_hf.build.check import walk_files
+    from failbench_hf.builder.check import walk_files
 
     (tmp_path / "src" / "a").mkdir(parents=True)
     (tmp_path / "src" / "a" / "clip.mp4").write_bytes(b"x" * 10)

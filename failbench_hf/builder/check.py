@@ -3,7 +3,7 @@
 A researcher who has just downloaded tens of GB wants to know, before a build, whether each
 release is laid out as the adapter expects and whether the paper's selection can be drawn from
 it. For each source this reads the release through the same adapter and the same checks as the
-builder (:func:`.builder.check_pool`, the cross-source overlap drop, the paper's sampling rule
+builder (:func:`.pipeline.check_pool`, the cross-source overlap drop, the paper's sampling rule
 and the registry counts), but stops before any media is read or decoded, and reports:
 
 * the files under ``ROOT/<subset>/`` (count, bytes, the commonest suffixes): a walk of the
@@ -38,7 +38,7 @@ from tqdm.auto import tqdm
 from .. import sources
 from ..sources.base import Candidate, SourceFormatError, Unrecognised, collecting_unrecognised
 from ..subsets import SUBSETS, parse_subset_list
-from .builder import (
+from .pipeline import (
     OVERLAP_TARGET,
     BuildError,
     BuildPlan,
@@ -209,7 +209,7 @@ def check_sources(
     reports = {n: SourceReport(n, root / n) for n in names}
     pools: dict[str, list[Candidate]] = {}
     collect = _Collect()
-    loggers = [logging.getLogger("failbench_hf.sources"), logging.getLogger("failbench_hf.build")]
+    loggers = [logging.getLogger("failbench_hf.sources"), logging.getLogger("failbench_hf.builder")]
     for lg in loggers:
         lg.addHandler(collect)
     try:

@@ -35,7 +35,7 @@ from .outdir import remove_tree
 COMPLETE_NAME = "COMPLETE"
 _PACKAGE = Path(__file__).resolve().parent.parent
 # What decides the mini dataset's bytes; hashed into the cache key.
-_FINGERPRINTED = ("fixtures", "sources", "build", "subsets.py", "schema.py", "media.py")
+_FINGERPRINTED = ("fixtures", "sources", "builder", "subsets.py", "schema.py", "media.py")
 
 
 def cache_root(cache_dir: str | Path | None = None) -> Path:
@@ -136,7 +136,7 @@ def ensure_mini_dataset(
     use that; the default is all 14 and is what ``--dataset mini`` means).
     """
     from .. import fixtures
-    from .builder import build
+    from .pipeline import build
 
     names = parse_subset_list(subsets)
     root = cache_root(cache_dir)

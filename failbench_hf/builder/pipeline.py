@@ -165,7 +165,7 @@ def _rule(name: str) -> SamplingRule:
     except ModuleNotFoundError as exc:
         if exc.name and exc.name.endswith(f"rules.{name}"):
             raise ModuleNotFoundError(
-                f"subset {name!r} has no sampling rule (failbench_hf/build/rules/{name}.py)",
+                f"subset {name!r} has no sampling rule (failbench_hf/builder/rules/{name}.py)",
                 name=exc.name,
             ) from exc
         raise

@@ -1,6 +1,6 @@
 """Seeded, deterministic sampling primitives and the machinery every subset's rule shares.
 
-A subset's rule (``failbench_hf.build.rules.<subset>``) says, in the paper's words, how its slice
+A subset's rule (``failbench_hf.builder.rules.<subset>``) says, in the paper's words, how its slice
 is drawn from the candidate pool: quotas per failure type, balance within task or policy,
 matched pairs. It is built from the primitives here, so that every rule
 

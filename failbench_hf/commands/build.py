@@ -57,12 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..build.builder import BuildError, build, print_summary
-    from ..build.emit import EmitError
-    from ..build.manifest import ManifestError, read_exclude_file
-    from ..build.outdir import OutDirError
-    from ..build.rows import MediaCheckError
-    from ..build.sampling import ShortfallError
+    from ..builder.emit import EmitError
+    from ..builder.manifest import ManifestError, read_exclude_file
+    from ..builder.outdir import OutDirError
+    from ..builder.pipeline import BuildError, build, print_summary
+    from ..builder.rows import MediaCheckError
+    from ..builder.sampling import ShortfallError
     from ..schema import RowValidationError
     from ..sources.base import SourceFormatError
     from ..subsets import parse_subset_list

@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..build.mini import ensure_mini_dataset
+    from ..builder.mini import ensure_mini_dataset
     from ..eval.runner import RunError, RunOptions, run_eval
     from ..eval.tasks import TaskConfigError
 

@@ -2,7 +2,7 @@
 
 * ``check`` reads each release under ``--sources-root`` through its adapter, without reading or
   decoding any media, and prints what it found and whether the paper's counts can be drawn
-  (:mod:`failbench_hf.build.check`). Exit status 1 when any source cannot be built.
+  (:mod:`failbench_hf.builder.check`). Exit status 1 when any source cannot be built.
 * ``fetch`` downloads the releases that are on the Hugging Face Hub into ``ROOT/<subset>/``,
   pinned to a commit and restricted to the files the adapter reads, and says where to get the
   others and how to lay them out (:mod:`failbench_hf.sources.fetch`).
@@ -51,8 +51,8 @@ def _subsets(args: argparse.Namespace) -> list[str] | None:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from ..build.builder import BuildError
-    from ..build.check import check_sources, format_report, format_summary
+    from ..builder.check import check_sources, format_report, format_summary
+    from ..builder.pipeline import BuildError
 
     try:
         reports = check_sources(args.sources_root, _subsets(args), progress=not args.no_progress)

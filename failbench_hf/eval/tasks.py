@@ -53,7 +53,7 @@ def detectors_dir() -> Path:
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
-    from ..build.manifest import not_utf8_message
+    from ..builder.manifest import not_utf8_message
 
     try:
         raw = path.read_bytes()

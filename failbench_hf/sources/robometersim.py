@@ -48,7 +48,7 @@ View: one third-person video (Meta-World's rendered camera, centre-cropped; LIBE
 Ids: the source key is ``<simulator>/<digest>`` (SHA-256 of ``<repo>/<frames>``, 16 hex digits)
 and ``episode_id`` the row's ``id`` UUID: the LIBERO failures live in a repo and config named
 ``..._failure`` and would spell the label in a sample id. ``data_source``, ``repo`` and
-``frames`` stay in the attributes (label-bearing provenance: see ``failbench_hf/build/leaks.py``).
+``frames`` stay in the attributes (label-bearing provenance: see ``failbench_hf/builder/leaks.py``).
 Every ``frames`` path goes through ``resolve_inside`` (an absolute path or a ``..`` out of the
 repo is an error) and the clip through ``require_regular_file``.
 

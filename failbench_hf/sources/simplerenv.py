@@ -42,7 +42,7 @@ and the key becomes the ``sample_id`` and the media file names, which must not s
 For the same reason ``episode_id`` is ``<zip stem>/<digest>`` and the attributes keep only the
 digest (``member_sha256_12``): to find a sample's member, hash the zip's member names. The
 episode stats parsed from the name (``episode_stats``) are label-bearing provenance
-(``failbench_hf/build/leaks.py``).
+(``failbench_hf/builder/leaks.py``).
 
 Evidence:
 

@@ -55,7 +55,7 @@ def test_eval_exit_status_says_what_is_pending(tmp_path, capsys):
 
 
 def test_a_one_subset_task_loads_only_its_config(tmp_path, capsys):
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     mini = ensure_mini_dataset()
     out = tmp_path / "run"

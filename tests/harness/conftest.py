@@ -9,7 +9,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def mini_dataset(tmp_path_factory) -> Path:
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     return ensure_mini_dataset(tmp_path_factory.mktemp("mini-cache"))
 

@@ -105,7 +105,7 @@ def run(case: Case, model: Path, out: Path, *, limit: int = LIMIT, **extra: str)
 def rows() -> dict[str, dict]:
     import datasets
 
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     ds = datasets.load_dataset(str(ensure_mini_dataset()), split="test")
     return {r["sample_id"]: r for r in ds}

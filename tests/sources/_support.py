@@ -37,8 +37,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from failbench_hf import fixtures, sources
-from failbench_hf.build.rules import rule_for
-from failbench_hf.build.sampling import SamplingRule, ShortfallError, apply_rule
+from failbench_hf.builder.rules import rule_for
+from failbench_hf.builder.sampling import SamplingRule, ShortfallError, apply_rule
 from failbench_hf.media import read_index_pattern
 from failbench_hf.sources import Candidate, SourceFormatError
 from failbench_hf.subsets import SUBSETS

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from collections import Counter
 
-from failbench_hf.build.rules import rule_for
-from failbench_hf.build.sampling import apply_rule
+from failbench_hf.builder.rules import rule_for
+from failbench_hf.builder.sampling import apply_rule
 from failbench_hf.sources.bdv2fail import NO_PROGRESS, WRONG_OBJECT, WRONG_STATE
 
 from . import _support as support

@@ -8,7 +8,7 @@ from collections import Counter
 
 import pytest
 
-from failbench_hf.build.rules.rh20t import category_quotas
+from failbench_hf.builder.rules.rh20t import category_quotas
 from failbench_hf.media import probe_video
 from failbench_hf.sources import SourceFormatError
 from failbench_hf.sources.rh20t import camera_table, map_rating, skill_categories

@@ -9,9 +9,9 @@ import pytest
 import yaml
 
 from failbench_hf import sources
-from failbench_hf.build.rules import rule_for
-from failbench_hf.build.rules.roboarena import band
-from failbench_hf.build.sampling import apply_rule
+from failbench_hf.builder.rules import rule_for
+from failbench_hf.builder.rules.roboarena import band
+from failbench_hf.builder.sampling import apply_rule
 from failbench_hf.fixtures._common import (
     ROBOARENA_IN_ROBOREWARD,
     ROBOARENA_SIZE,

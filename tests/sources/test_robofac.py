@@ -8,7 +8,7 @@ from collections import Counter
 from pathlib import Path
 
 from failbench_hf import sources
-from failbench_hf.build.rules.robofac import FAILURE_QUOTAS
+from failbench_hf.builder.rules.robofac import FAILURE_QUOTAS
 from failbench_hf.media import probe_video
 from failbench_hf.sources.robofac import CAMERA, question_text, strip_injected_error, yes_means
 

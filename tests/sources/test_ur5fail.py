@@ -16,8 +16,8 @@ import pytest
 from PIL import Image
 
 from failbench_hf import sources
-from failbench_hf.build.rules import rule_for
-from failbench_hf.build.sampling import apply_rule
+from failbench_hf.builder.rules import rule_for
+from failbench_hf.builder.sampling import apply_rule
 from failbench_hf.fixtures._common import png
 from failbench_hf.media import read_index_pattern
 from failbench_hf.sources import SourceFormatError

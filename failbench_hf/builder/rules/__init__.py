@@ -1,4 +1,4 @@
-"""One sampling rule per subset: ``failbench_hf.build.rules.<subset>.RULE`` (appendix A's rules)."""
+"""One sampling rule per subset: ``failbench_hf.builder.rules.<subset>.RULE`` (appendix A's rules)."""
 
 from __future__ import annotations
 
