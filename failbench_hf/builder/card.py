@@ -17,7 +17,7 @@ from __future__ import annotations
 import ast
 from collections.abc import Mapping
 from string import Template
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import datasets
 from datasets.info import DatasetInfosDict
@@ -26,9 +26,7 @@ from huggingface_hub import DatasetCardData
 from ..resources import bundled_path, metric_path
 from ..schema import FEATURES
 from ..subsets import SUBSETS
-
-if TYPE_CHECKING:
-    from .emit import EmitSummary
+from .summary import EmitSummary
 
 LICENSE_NAME = "failbench-per-source-licences"
 # The card's own section, on the Hub repo the dataset is published under.

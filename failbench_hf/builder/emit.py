@@ -28,7 +28,6 @@ import contextlib
 import errno
 import shutil
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ from ..schema import FEATURES, RowValidationError, validate_row
 from ..subsets import PAPER_ORDER
 from .card import render_card
 from .outdir import Staging, check_out_dir, clean_leftovers
+from .summary import EmitSummary, SubsetSummary
 
 ROW_GROUP_ROWS = 16
 _DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
@@ -49,38 +49,6 @@ _DISK_FULL = (errno.ENOSPC, errno.EDQUOT, errno.EFBIG)
 
 class EmitError(RuntimeError):
     """A row that cannot be written (not embedded, duplicated); names the sample."""
-
-
-@dataclass
-class SubsetSummary:
-    """What was written for one subset."""
-
-    n: int = 0
-    n_failure: int = 0
-    n_success: int = 0
-    num_bytes: int = 0  # the parquet files on disk (the card's download_size)
-    arrow_bytes: int = 0  # the rows as Arrow tables (the card's num_bytes, as datasets counts)
-    shards: list[str] = field(default_factory=list)
-
-
-@dataclass
-class EmitSummary:
-    """What :func:`write_dataset` wrote, per subset, and where."""
-
-    out_dir: Path
-    subsets: dict[str, SubsetSummary]
-
-    @property
-    def n(self) -> int:
-        return sum(s.n for s in self.subsets.values())
-
-    @property
-    def n_failure(self) -> int:
-        return sum(s.n_failure for s in self.subsets.values())
-
-    @property
-    def n_success(self) -> int:
-        return sum(s.n_success for s in self.subsets.values())
 
 
 def _check_embedded(row: Mapping[str, Any]) -> None:
