@@ -57,7 +57,7 @@ class HarnessError(ValueError):
 
 def media_cache_dir(fingerprint: str) -> Path:
     """Where :func:`process_docs` writes the media of the dataset with this fingerprint."""
-    from .builder.mini import cache_root
+    from .resources import cache_root
 
     safe = "".join(c for c in fingerprint if c.isalnum() or c in "-_")
     if not safe:
@@ -247,7 +247,7 @@ def solver(video_input: str = "clip", frames_per_view: int | None = None) -> Any
     }
     if frames_per_view is not None:
         detector["frames_per_view"] = frames_per_view
-    from .builder.mini import cache_root
+    from .resources import cache_root
 
     det = validate_detector(detector, Path(f"<harness {video_input}>"))
     return Solver(load_task(TASK), det, cache_dir=cache_root() / _CACHE_SUBDIR / "clips")

@@ -188,9 +188,9 @@ class Reference:
 
 
 def _view_filter_solver(task: Any, detector: Any | None) -> Any:
-    from .builder.mini import cache_root
     from .eval.solver import Solver
     from .eval.tasks import load_detector
+    from .resources import cache_root
 
     # Which rows a task keeps depends on the task's view filter alone (Solver.keeps reads task
     # fields only), so a predictions file without a recorded detector is filtered with a

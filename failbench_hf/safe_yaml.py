@@ -8,10 +8,15 @@ copy without memo) never finishes; a 607-byte bomb under a task's ``metadata:`` 
 ``failbench eval``. So the node graph is measured before it is constructed: every value counted
 as often as aliases repeat it, and a document past :data:`MAX_EXPANDED_NODES` (or one that
 refers to itself) is refused with the reason.
+
+Also the one wording of "this text file is not UTF-8" (:func:`not_utf8_message`), shared by every
+text input the package reads (YAMLs, the build manifest, exclusion files), low enough in the
+package that ``eval/`` and ``builder/`` both use it without importing each other.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import yaml
@@ -90,3 +95,13 @@ def safe_load_bounded(text: str, limit: int = MAX_EXPANDED_NODES) -> Any:
             raise YamlLoadError("nested too deeply to read") from None
     finally:
         loader.dispose()
+
+
+def not_utf8_message(path: Path, data: bytes, exc: UnicodeDecodeError, what: str) -> str:
+    """``PATH:LINE: WHAT is not UTF-8 text (byte .. at offset ..)``: the one wording for every
+    text input file the package reads (manifest, exclusion file, task and detector YAMLs)."""
+    line = data.count(b"\n", 0, exc.start) + 1
+    return (
+        f"{path}:{line}: {what} is not UTF-8 text (byte {data[exc.start]:#04x} at offset "
+        f"{exc.start}); save it as UTF-8"
+    )

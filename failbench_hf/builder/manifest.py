@@ -41,6 +41,7 @@ from typing import Any
 
 from .. import __version__
 from ..atomic import write_text_atomic
+from ..safe_yaml import not_utf8_message  # re-exported: manifest.not_utf8_message
 from ..subsets import SUBSETS
 
 FORMAT_VERSION = 1
@@ -137,16 +138,6 @@ def _read_utf8(path: Path, what: str) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ManifestError(not_utf8_message(path, data, exc, what)) from None
-
-
-def not_utf8_message(path: Path, data: bytes, exc: UnicodeDecodeError, what: str) -> str:
-    """``PATH:LINE: WHAT is not UTF-8 text (byte .. at offset ..)``: the one wording for every
-    text input file the package reads (manifest, exclusion file, task and detector YAMLs)."""
-    line = data.count(b"\n", 0, exc.start) + 1
-    return (
-        f"{path}:{line}: {what} is not UTF-8 text (byte {data[exc.start]:#04x} at offset "
-        f"{exc.start}); save it as UTF-8"
-    )
 
 
 def load_manifest(path: str | Path) -> Manifest:

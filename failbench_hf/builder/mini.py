@@ -29,6 +29,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .. import __version__
+from ..resources import cache_root  # re-exported: callers name mini.cache_root
 from ..subsets import SUBSETS, parse_subset_list
 from .outdir import remove_tree
 
@@ -36,14 +37,6 @@ COMPLETE_NAME = "COMPLETE"
 _PACKAGE = Path(__file__).resolve().parent.parent
 # What decides the mini dataset's bytes; hashed into the cache key.
 _FINGERPRINTED = ("fixtures", "sources", "builder", "subsets.py", "schema.py", "media.py")
-
-
-def cache_root(cache_dir: str | Path | None = None) -> Path:
-    """``cache_dir``, else ``$FAILBENCH_CACHE``, else ``~/.cache/failbench``."""
-    if cache_dir is not None:
-        return Path(cache_dir)
-    env = os.environ.get("FAILBENCH_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "failbench"
 
 
 def code_fingerprint() -> str:

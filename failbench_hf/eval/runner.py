@@ -456,7 +456,7 @@ def _fingerprint_cache_key(ds: Any) -> list[list[Any]] | None:
 def _fingerprint_cache(key: list[list[Any]] | None) -> Path | None:
     if key is None:
         return None
-    from ..builder.mini import cache_root
+    from ..resources import cache_root
 
     digest = hashlib.sha256(json.dumps([2, key]).encode("utf-8")).hexdigest()[:32]
     return cache_root() / "fingerprints" / f"{digest}.json"
@@ -1099,7 +1099,7 @@ def run_eval(opts: RunOptions) -> RunSummary:
         print(_shard_note(out, shard), file=sys.stderr)
         out = out / f"shard-{shard[0]}-of-{shard[1]}"
     data = open_dataset(opts.dataset or task.dataset_path, task)
-    from ..builder.mini import cache_root
+    from ..resources import cache_root
 
     solver = Solver(task, detector, cache_root() / "media")
     allowed = select_samples(data, task, solver, shard, None)

@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 
 from ..resources import bundled_path
-from ..safe_yaml import YamlLoadError, safe_load_bounded
+from ..safe_yaml import YamlLoadError, not_utf8_message, safe_load_bounded
 from ..subsets import SUBSETS
 from .parsing import ParserConfigError, make_parser
 
@@ -53,8 +53,6 @@ def detectors_dir() -> Path:
 
 
 def _read_yaml(path: Path) -> dict[str, Any]:
-    from ..builder.manifest import not_utf8_message
-
     try:
         raw = path.read_bytes()
     except OSError as exc:
