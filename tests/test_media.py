@@ -18,29 +18,32 @@ import PIL.Image
 import pytest
 
 from failbench_hf import media
-from failbench_hf.media import (
-    MediaError,
-    count_frames,
+from failbench_hf.eval import views
+from failbench_hf.eval.views import (
     crop,
-    cut_clip,
-    encode_video,
     frame_budget,
-    frame_indices,
-    index_pattern,
     is_cropped_role,
-    load_image,
     mask_outside,
-    materialize_video,
     pixel_box,
-    probe_video,
-    read_index_pattern,
     row_inputs,
-    sample_frames,
-    sample_video,
     start_end_images,
     transform_view,
     transform_views,
     upscale_crop,
+)
+from failbench_hf.media import (
+    MediaError,
+    count_frames,
+    cut_clip,
+    encode_video,
+    frame_indices,
+    index_pattern,
+    load_image,
+    materialize_video,
+    probe_video,
+    read_index_pattern,
+    sample_frames,
+    sample_video,
     video_path,
     video_source,
     video_suffix,
@@ -700,3 +703,12 @@ def test_transform_views_one_box_or_one_per_view():
     assert [v.frames.shape[2] for v in shared] == [SIZE // 2, SIZE // 2, SIZE]
     per_view = transform_views(inputs, {"front": half, "wrist": half}, "crop")
     assert [v.frames.shape[2] for v in per_view] == [SIZE, SIZE // 2, SIZE]
+
+
+def test_moved_view_names_are_still_handed_out_by_media():
+    # Kept for one release: media.row_inputs & co. are the eval.views objects themselves.
+    for name in sorted(media._MOVED_TO_VIEWS):
+        assert getattr(media, name) is getattr(views, name), name
+    assert media.sample_frames.__module__ == "failbench_hf.media"
+    with pytest.raises(AttributeError, match="no attribute 'not_a_name'"):
+        media.not_a_name  # noqa: B018

@@ -5,7 +5,7 @@ The solver applies one task and one detector to one dataset row:
 * **Views.** The task may keep only some views (``views: {roles: [...]}`` or ``{names: [...]}``);
   the rest are dropped before any media is read. Rows left with no view are not part of the
   task (:meth:`Solver.keeps`), so the runner never asks for them.
-* **Frames.** Video views are sampled by :func:`failbench_hf.media.row_inputs` with the task's
+* **Frames.** Video views are sampled by :func:`failbench_hf.eval.views.row_inputs` with the task's
   ``frames_per_view`` (paper: 32 evenly spaced, ``linspace(0, n-1, k)`` rounded), or the
   detector's own count. A detector with ``video_input: clip`` (video-native models) also gets a
   real ``.mp4`` path to the clip, written once into the run's media cache. Frame views give
@@ -33,6 +33,7 @@ from .. import media
 from .backends.base import ModelRequest
 from .parsing import Parser, make_parser
 from .tasks import DetectorConfig, TaskConfig
+from .views import frame_budget, row_inputs
 
 DEFAULT_VIEW_HEADER = "View {index}: {name} ({camera}), {content}."
 _CAMERA = {"fixed": "fixed camera", "wrist": "wrist camera", "moving": "moving camera"}
@@ -124,7 +125,7 @@ class Solver:
             return self.frames_per_view
         counts = {
             n
-            for name, n in media.frame_budget(views, self.frames_per_view).items()
+            for name, n in frame_budget(views, self.frames_per_view).items()
             if any(v["name"] == name and v["media"] == "video" for v in views)
         }
         return counts.pop() if len(counts) == 1 else "varying"
@@ -147,7 +148,7 @@ class Solver:
         filtered = self._filtered_row(row)
         if not filtered["views"]:
             raise media.MediaError(f"sample {sid!r}: no view is left after the task's view filter")
-        inputs = media.row_inputs(filtered, self.frames_per_view, max_side=self.max_side)
+        inputs = row_inputs(filtered, self.frames_per_view, max_side=self.max_side)
         if not inputs:
             raise media.MediaError(f"sample {sid!r}: the frame budget leaves no view to show")
         originals = {}

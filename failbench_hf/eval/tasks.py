@@ -301,7 +301,7 @@ class TaskConfig:
     subsets: list[str]
     view_roles: list[str] | None
     view_names: list[str] | None
-    # An int (every video view), or a budget mapping for failbench_hf.media.frame_budget:
+    # An int (every video view), or a budget mapping for failbench_hf.eval.views.frame_budget:
     # {per_view: n}, {total: N}, or {by_view: {...}, by_role: {...}, per_view: n}.
     frames_per_view: int | dict[str, Any]
     prompt: dict[str, Any]
@@ -379,7 +379,7 @@ def validate_task(data: dict[str, Any], path: Path) -> TaskConfig:
                 raise c.fail("views.roles", f"unknown role(s) {bad}; use fixed/wrist/moving")
     budget = data.get("frames_per_view", 32)
     if isinstance(budget, dict):
-        from ..media import frame_budget
+        from .views import frame_budget
 
         # Checked against every layout the task's subsets can have, so a budget that cannot
         # be met (a total smaller than the number of video views) fails now, not mid-run.

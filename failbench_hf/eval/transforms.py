@@ -10,7 +10,7 @@ settles whether the attempt worked. That view's frames are then rendered by ``re
 * ``mask``: keep the full frame, black out everything outside the box;
 * ``upscale``: cut to the box and resize the cut back to the frame size.
 
-Wrist and other moving cameras are sent whole (:func:`failbench_hf.media.is_cropped_role`).
+Wrist and other moving cameras are sent whole (:func:`failbench_hf.eval.views.is_cropped_role`).
 The detector then runs exactly as everywhere else: same prompt, frame budget and decoding; only
 the field of view changes. A detector that takes the clip (``video_input: clip``) gets a clip
 re-encoded from the rendered frames, never the uncropped original.
@@ -40,6 +40,7 @@ from .. import media
 from .backends.base import Backend, ModelRequest, ModelResponse, RequestFailure
 from .backends.reasoning import split_reasoning
 from .tasks import LOCALIZER_FIELDS, DetectorConfig, TransformConfig
+from .views import ViewInput, is_cropped_role, transform_picture, transform_view
 
 LOCALIZATIONS_FILE = "localizations.jsonl"
 
@@ -134,7 +135,7 @@ class LocalizeCrop:
         # Prefetch workers call the transform concurrently; local backends are not thread-safe.
         self._lock = threading.Lock()
 
-    def _localizer_images(self, view: media.ViewInput) -> list[PIL.Image.Image]:
+    def _localizer_images(self, view: ViewInput) -> list[PIL.Image.Image]:
         if view.media == "frames":
             return [im for im in (view.start, view.end) if im is not None]
         if view.video is None:
@@ -142,7 +143,7 @@ class LocalizeCrop:
         sv = media.sample_video(view.video, self.config.localizer_frames, name=view.name)
         return [PIL.Image.fromarray(f) for f in sv.frames]
 
-    def _ask(self, sample_id: str, instruction: str, view: media.ViewInput) -> dict[str, Any]:
+    def _ask(self, sample_id: str, instruction: str, view: ViewInput) -> dict[str, Any]:
         cached = self.store.get(sample_id, view.name)
         if cached is not None:
             return cached
@@ -189,7 +190,7 @@ class LocalizeCrop:
         source = media.video_source(original, name=key)
         fps = media.probe_video(source, name=key, decode=False).fps or 10.0
         frames = (
-            media.transform_picture(f, box, self.config.render, "per_mille")
+            transform_picture(f, box, self.config.render, "per_mille")
             for f in _iter_frames(source, key)
         )
         try:
@@ -204,15 +205,15 @@ class LocalizeCrop:
         self,
         sample_id: str,
         instruction: str,
-        views: Sequence[media.ViewInput],
+        views: Sequence[ViewInput],
         clip_sources: Mapping[str, object] | None = None,
-    ) -> tuple[list[media.ViewInput], dict[str, Path], dict[str, Any]]:
+    ) -> tuple[list[ViewInput], dict[str, Path], dict[str, Any]]:
         """Render ``views``; returns (views, cropped clip paths by view, localization info)."""
-        out: list[media.ViewInput] = []
+        out: list[ViewInput] = []
         clips: dict[str, Path] = {}
         info: dict[str, Any] = {}
         for view in views:
-            if not media.is_cropped_role(view.role):
+            if not is_cropped_role(view.role):
                 out.append(view)
                 continue
             entry = self._ask(sample_id, instruction, view)
@@ -221,7 +222,7 @@ class LocalizeCrop:
             if box is None:
                 out.append(view)
                 continue
-            rendered = media.transform_view(view, box, self.config.render, "per_mille")
+            rendered = transform_view(view, box, self.config.render, "per_mille")
             if clip_sources and view.name in clip_sources:
                 clips[view.name] = self._clip_of(
                     clip_sources[view.name], box, f"sample {sample_id!r}, view {view.name!r}"
