@@ -12,7 +12,9 @@ import json
 import pytest
 from minirun import constructed_run, make_run
 
-from failbench_hf.analysis import (
+from failbench_hf.cli import main
+from failbench_hf.labels import join_path, reference_for, score_joined
+from failbench_hf.results.analysis import (
     agreement,
     compare,
     macros_from_subsets,
@@ -21,9 +23,7 @@ from failbench_hf.analysis import (
     reweight,
     spearman,
 )
-from failbench_hf.cli import main
-from failbench_hf.labels import join_path, reference_for, score_joined
-from failbench_hf.leaderboard import reported_panel
+from failbench_hf.results.leaderboard import reported_panel
 from failbench_hf.subsets import PAPER_ORDER, SUBSETS
 
 
@@ -242,7 +242,7 @@ def test_an_analysis_refuses_a_run_with_tampered_labels(runs, capsys):
 
 def test_analysis_commands_name_runs_as_the_report_and_browser_do(runs, capsys):
     # One name per run across commands: compare / agreement print what report and browse show.
-    from failbench_hf.eval.report import load_run
+    from failbench_hf.results.report import load_run
 
     assert main(["compare", str(runs["fail"]), str(runs["perfect"]), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

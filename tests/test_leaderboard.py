@@ -17,7 +17,7 @@ from minirun import make_run
 
 from failbench_hf.cli import main
 from failbench_hf.labels import join_path, score_joined
-from failbench_hf.leaderboard import (
+from failbench_hf.results.leaderboard import (
     COLUMNS,
     benchmark_eval_yaml,
     eval_result_entries,
@@ -186,7 +186,7 @@ def test_a_rejected_submission_is_listed_and_fails_the_build(subs, tmp_path, cap
 
 
 def test_reported_rows_agree_with_their_own_subset_columns():
-    from failbench_hf.analysis import macros_from_subsets
+    from failbench_hf.results.analysis import macros_from_subsets
 
     for row in reported_panel():
         m = macros_from_subsets({s: row[s] for s in PAPER_ORDER})

@@ -28,7 +28,7 @@ def plan(
     """``{path_in_repo: bytes}`` of what the PR adds; raises SubmissionError when invalid, or
     when it was scored on a dataset that is not on the Hub (unless ``allow_test_dataset``)."""
     from failbench_hf.commands.leaderboard import is_hub_id
-    from failbench_hf.leaderboard import (
+    from failbench_hf.results.leaderboard import (
         METADATA_FILE,
         PREDICTIONS_FILE,
         SubmissionError,
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from failbench_hf.hub import DEFAULT_DATASET_REPO
     from failbench_hf.labels import JoinError
-    from failbench_hf.leaderboard import SubmissionError
+    from failbench_hf.results.leaderboard import SubmissionError
 
     folder = Path(args.folder)
     try:

@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..analysis import agreement
     from ..labels import JoinError
+    from ..results.analysis import agreement
     from ..tables import render_table
 
     try:

@@ -42,8 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..browse import BrowseError, build_browser
     from ..eval.runner import RunError
+    from ..results.browse import BrowseError, build_browser
 
     try:
         result = build_browser(

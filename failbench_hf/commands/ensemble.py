@@ -25,11 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .. import __version__
-    from ..analysis import VOTE_RULE, ensemble
     from ..atomic import write_json_atomic, write_text_atomic
     from ..eval.predictions import PREDICTIONS_FILE, PredictionRecord
     from ..eval.runner import CONFIG_FILE, RESULTS_FILE, write_table
     from ..labels import JoinError, join_path, run_context, score_joined
+    from ..results.analysis import VOTE_RULE, ensemble
 
     out = Path(args.out)
     try:

@@ -18,7 +18,7 @@ HELP = "score every submission under a folder into leaderboard.{json,csv,md,html
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..leaderboard import DEFAULT_BOOTSTRAP
+    from ..results.leaderboard import DEFAULT_BOOTSTRAP
 
     parser.add_argument("root", metavar="ROOT", help="a folder of submission folders")
     parser.add_argument("--out", required=True, metavar="OUT")
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def is_hub_id(value: str | None) -> bool:
     from pathlib import Path
 
-    from ..leaderboard import HUB_ID
+    from ..results.leaderboard import HUB_ID
 
     return bool(value) and bool(HUB_ID.fullmatch(value)) and not Path(value).exists()
 
@@ -47,7 +47,7 @@ def is_hub_id(value: str | None) -> bool:
 def run(args: argparse.Namespace) -> int:
     from ..hub import DEFAULT_DATASET_REPO
     from ..labels import JoinError
-    from ..leaderboard import (
+    from ..results.leaderboard import (
         SubmissionError,
         build_leaderboard,
         write_eval_results,

@@ -21,8 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..analysis import reasoning_lengths
     from ..labels import JoinError
+    from ..results.analysis import reasoning_lengths
     from ..tables import render_table
 
     try:

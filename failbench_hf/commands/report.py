@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..eval.predictions import PredictionsFormatError
-    from ..eval.report import write_report
+    from ..results.report import write_report
 
     try:
         path = write_report(

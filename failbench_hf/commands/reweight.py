@@ -37,8 +37,8 @@ def parse_prior(text: str) -> tuple[float, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..analysis import class_recalls, reweight
     from ..labels import JoinError
+    from ..results.analysis import class_recalls, reweight
     from ..subsets import SUBSETS
 
     try:

@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..leaderboard import validate_submission
+    from ..results.leaderboard import validate_submission
 
     v = validate_submission(args.folder, args.dataset)
     if v.ok:

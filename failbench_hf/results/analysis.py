@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from .labels import Joined, JoinError, score_joined
-from .scoring import INVALID, score, subset_score_key
-from .subsets import PAPER_ORDER, SUBSETS
+from ..labels import Joined, JoinError, score_joined
+from ..scoring import INVALID, score, subset_score_key
+from ..subsets import PAPER_ORDER, SUBSETS
 
 # --- McNemar -----------------------------------------------------------------------------------
 
@@ -384,7 +384,7 @@ def rank_correlation(macros: Mapping[str, Mapping[str, float]]) -> dict[str, Any
 
 def macros_from_subsets(subset_scores: Mapping[str, float]) -> dict[str, float]:
     """Real and sim macros from per-subset balanced accuracies (e.g. the paper's table)."""
-    from .scoring import macro_averages
+    from ..scoring import macro_averages
 
     two = {s: v for s, v in subset_scores.items() if SUBSETS[s].n_failure and SUBSETS[s].n_success}
     return {k: float(v) for k, v in macro_averages(two).items()}

@@ -48,11 +48,11 @@ from typing import Any
 import numpy as np
 import PIL.Image
 
-from . import media
-from .atomic import swap_folder_and_drop_old
-from .eval.predictions import resolve_predictions_path
-from .labels import Answer, JoinError, Reference, check_joined, join, read_answers, reference_of
-from .subsets import LABEL_NAMES, SUBSETS
+from .. import media
+from ..atomic import swap_folder_and_drop_old
+from ..eval.predictions import resolve_predictions_path
+from ..labels import Answer, JoinError, Reference, check_joined, join, read_answers, reference_of
+from ..subsets import LABEL_NAMES, SUBSETS
 
 __all__ = [
     "MARKER",
@@ -208,7 +208,7 @@ class _Details:
 def open_runs(paths: Sequence[str | Path]) -> list[BrowseRun]:
     """Each run's predictions file, name and config (its answers are read by :func:`join_runs`
     once the dataset they are joined to is known)."""
-    from .eval.report import read_run_config, run_label
+    from .report import read_run_config, run_label
 
     runs = []
     for i, path in enumerate(paths):
@@ -911,8 +911,8 @@ def build_browser(
     """Write the browser for ``runs`` (run folders or predictions files) on ``dataset`` to ``out``."""
     from tqdm.auto import tqdm
 
-    from .eval.runner import RunError, open_dataset
-    from .eval.tasks import load_task
+    from ..eval.runner import RunError, open_dataset
+    from ..eval.tasks import load_task
 
     if frames < 1:
         raise BrowseError(f"--frames must be at least 1, got {frames}")

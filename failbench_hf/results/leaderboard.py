@@ -39,9 +39,9 @@ from typing import Any
 
 import yaml
 
-from . import __version__
-from .atomic import write_json_atomic, write_text_atomic
-from .labels import (
+from .. import __version__
+from ..atomic import write_json_atomic, write_text_atomic
+from ..labels import (
     AnswerFile,
     Joined,
     JoinError,
@@ -52,9 +52,9 @@ from .labels import (
     reference_for,
     score_joined,
 )
-from .safe_yaml import YamlLoadError, safe_load_bounded
-from .scoring import subset_score_key
-from .subsets import PAPER_ORDER, SUBSETS
+from ..safe_yaml import YamlLoadError, safe_load_bounded
+from ..scoring import subset_score_key
+from ..subsets import PAPER_ORDER, SUBSETS
 
 PREDICTIONS_FILE = "predictions.jsonl"
 METADATA_FILE = "metadata.yaml"
@@ -63,7 +63,7 @@ WEIGHTS = ("open", "closed")
 # The leaderboard's task: every sample of the dataset, every subset, every view.
 LEADERBOARD_TASK = "failbench"
 DEFAULT_BOOTSTRAP = 1000
-PANEL_FILE = Path(__file__).resolve().parent / "data" / "paper_panel.csv"
+PANEL_FILE = Path(__file__).resolve().parent.parent / "data" / "paper_panel.csv"
 SUMMARY = ("macro_ba", "micro_ba", "macro_ba_real", "macro_ba_sim")
 HUB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*/[A-Za-z0-9][A-Za-z0-9_.\-]*")
 # A commit sha, tag or branch name; it becomes a folder of the results repo, so no "/" or "..".
@@ -136,7 +136,7 @@ def make_submission(
     The run's answers are joined to every sample of its dataset first, so a run with unknown
     ids, labels that disagree with the dataset or missing samples never becomes a submission.
     """
-    from .labels import run_context
+    from ..labels import run_context
 
     run = Path(run)
     folder = run if run.is_dir() else run.parent
@@ -240,7 +240,7 @@ def _check_metadata(path: Path, problems: list[str]) -> dict[str, Any]:
     if not isinstance(data, dict):
         problems.append(f"{path}: expected a mapping of fields, got {type(data).__name__}")
         return {}
-    from .eval.runner import FINGERPRINT_SCHEME  # the runner's module is heavy: import on use
+    from ..eval.runner import FINGERPRINT_SCHEME  # the runner's module is heavy: import on use
 
     def need(key: str, check, message: str) -> None:
         parts = key.split(".")

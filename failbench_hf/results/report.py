@@ -20,7 +20,7 @@ from ``config.json``, or ``--dataset``) by :func:`failbench_hf.labels.join_path`
 coverage included (an incomplete run is headed as such and has no macro for a group it lacks).
 An id the dataset does not hold is an error; a record whose own label disagrees is noted and
 its label ignored. The paired comparison, the error-set IoU and the all-wrong samples are
-:mod:`failbench_hf.analysis`'s (``compare``, ``error_sets``/``iou``,
+:mod:`failbench_hf.results.analysis`'s (``compare``, ``error_sets``/``iou``,
 ``agreement``), the functions behind ``failbench compare`` and ``failbench agreement``.
 
 Scores carry bootstrap 95% confidence intervals (``--bootstrap``, resampled within each subset
@@ -46,13 +46,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..analysis import agreement, compare, error_sets, iou, pair
 from ..atomic import write_text_atomic
+from ..eval.predictions import PREDICTIONS_FILE, resolve_predictions_path
 from ..labels import Joined, JoinError, check_joined, counts_of, join_path, score_joined
 from ..scoring import subset_score_key
 from ..subsets import PAPER_ORDER, SUBSETS
 from ..tables import SUMMARY_COLUMNS, format_results_table
-from .predictions import PREDICTIONS_FILE, resolve_predictions_path
+from .analysis import agreement, compare, error_sets, iou, pair
 
 __all__ = [
     "RunData",
@@ -121,7 +121,7 @@ def load_run(
     file with neither is a ValueError saying to give one. ``bootstrap`` resamples give every
     score a 95% CI (``<key>_ci_low`` / ``_ci_high``).
     """
-    from .runner import invalid_policy
+    from ..eval.runner import invalid_policy
 
     p = resolve_predictions_path(path)
     config = read_run_config(p.parent)
@@ -274,7 +274,7 @@ def _joined(runs: Sequence[RunData]) -> dict[str, Joined]:
 
 def iou_html(runs: Sequence[RunData]) -> str:
     """The error-set IoU matrix between runs (over the samples every run answered, as
-    :func:`failbench_hf.analysis.agreement` compares them), shaded by value."""
+    :func:`failbench_hf.results.analysis.agreement` compares them), shaded by value."""
     _, errors = error_sets(_joined(runs))
     sets = list(errors.values())
     head = "".join(f"<th>{i + 1}</th>" for i in range(len(runs)))
@@ -346,7 +346,7 @@ def summary_html(runs: Sequence[RunData]) -> str:
 
 def compare_html(runs: Sequence[RunData]) -> str:
     """Every pair of runs: paired fixes and breaks, McNemar p, and the macro scores of the
-    paired samples (:func:`failbench_hf.analysis.compare`)."""
+    paired samples (:func:`failbench_hf.results.analysis.compare`)."""
     rows = [
         '<div class="wrap"><table class="compare"><tr><th>A</th><th>B</th><th>paired</th>'
         "<th>fixes (A wrong, B right)</th><th>breaks (A right, B wrong)</th>"

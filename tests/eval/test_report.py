@@ -12,12 +12,12 @@ import re
 import xml.dom.minidom
 from pathlib import Path
 
-from failbench_hf.analysis import agreement, error_sets, iou, pair
 from failbench_hf.cli import main
 from failbench_hf.eval.predictions import PredictionRecord
-from failbench_hf.eval.report import format_results_table, load_run, render_report
 from failbench_hf.eval.runner import RunOptions, run_eval
 from failbench_hf.labels import Answer, AnswerFile, Reference, join
+from failbench_hf.results.analysis import agreement, error_sets, iou, pair
+from failbench_hf.results.report import format_results_table, load_run, render_report
 
 from .conftest import make_row, write_rows
 
@@ -95,8 +95,8 @@ def test_report_for_several_runs(tiny_dataset, tmp_path, capsys):
 
 
 def test_iou_diagonal_is_undefined_for_a_run_without_errors():
-    from failbench_hf.eval.report import RunData, iou_html
     from failbench_hf.labels import score_joined
+    from failbench_hf.results.report import RunData, iou_html
 
     def run_of(j, name):
         res = score_joined(j, strict=False)
@@ -197,7 +197,7 @@ def test_chart_scales_and_draws_confidence_intervals(tiny_dataset, tmp_path):
 
 
 def test_mcnemar_exact_is_the_paper_value_and_exact_on_small_counts():
-    from failbench_hf.analysis import mcnemar_exact
+    from failbench_hf.results.analysis import mcnemar_exact
 
     assert round(mcnemar_exact(223, 160), 4) == 0.0015  # the paper's 223 fixes, 160 breaks
     assert mcnemar_exact(0, 5) == 2 / 32  # every discordant pair one way: 2 * (1/2)^5
