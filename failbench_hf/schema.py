@@ -18,12 +18,12 @@ Column meanings (DESIGN section 4):
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import datasets
 
-from .subsets import LABEL_NAMES, SUBSETS
+from .subsets import LABEL_NAMES, SUBSETS, Subset
 
 ROLES = ("fixed", "wrist", "moving")
 MEDIA_KINDS = ("video", "frames")
@@ -79,13 +79,18 @@ def _media_has_content(value: Any) -> bool:
     return value is not None
 
 
+# Each check reports through ``err(column, message)``; validate_row prefixes the sample.
+Report = Callable[[str, str], None]
+ViewTriple = tuple[str, str, str]  # (name, role, media)
+
+
 def validate_row(row: Mapping[str, Any]) -> list[str]:
     """Every problem with ``row``, each naming the sample and the column; [] when it is valid.
 
     Checks the columns and their types, that the subset is registered, that ``sample_id`` is
     ``<subset>/<key>``, that the views match one of the subset's layouts in the registry, that
     there is exactly one video per video view and a start and an end frame per frame view, and
-    that the provenance agrees with the registry.
+    that the provenance agrees with the registry. One check per column, in column order.
     """
     sid = row.get("sample_id", "<no sample_id>")
     errors: list[str] = []
@@ -93,18 +98,34 @@ def validate_row(row: Mapping[str, Any]) -> list[str]:
     def err(column: str, message: str) -> None:
         errors.append(f"sample {sid!r}, column {column!r}: {message}")
 
+    if not _check_columns(row, err):
+        return errors
+    subset = _check_identity(row, err)
+    _check_label(row["label"], err)
+    triples = _check_views(row["views"], subset, err)
+    _check_videos(row["videos"], triples, err)
+    _check_frames(row["frames"], triples, err)
+    _check_provenance(row["provenance"], subset, err)
+    return errors
+
+
+def _check_columns(row: Mapping[str, Any], err: Report) -> bool:
+    """Exactly the FailBench columns; False (nothing more can be checked) when one is missing."""
     missing = [c for c in FEATURES if c not in row]
     extra_cols = [c for c in row if c not in FEATURES]
     for c in missing:
         err(c, "missing")
     for c in extra_cols:
         err(c, "not a FailBench column")
-    if missing:
-        return errors
+    return not missing
 
+
+def _check_identity(row: Mapping[str, Any], err: Report) -> Subset | None:
+    """``sample_id``, ``subset``, ``instruction``; the registered subset, None if it is not."""
     for col in ("sample_id", "subset", "instruction"):
         if not isinstance(row[col], str) or not row[col].strip():
             err(col, f"must be a non-empty string, got {row[col]!r}")
+    sid = row["sample_id"]
     subset_name = row["subset"]
     subset = SUBSETS.get(subset_name) if isinstance(subset_name, str) else None
     if subset is None:
@@ -113,12 +134,17 @@ def validate_row(row: Mapping[str, Any]) -> list[str]:
         prefix, _, key = sid.partition("/")
         if prefix != subset_name or not key:
             err("sample_id", f"must be '<subset>/<source key>' with subset {subset_name!r}")
+    return subset
 
-    label = row["label"]
+
+def _check_label(label: Any, err: Report) -> None:
     if label not in (0, 1) or isinstance(label, bool):
         err("label", f"must be 0 (failure) or 1 (success), got {label!r}")
 
-    views = row["views"]
+
+def _check_views(views: Any, subset: Subset | None, err: Report) -> list[ViewTriple]:
+    """Each view's keys, role and media, unique names, a layout of the subset; the well-formed
+    views as (name, role, media), which the videos and frames checks read."""
     if not isinstance(views, list) or not views:
         err("views", "must be a non-empty list of {name, role, media}")
         views = []
@@ -147,9 +173,12 @@ def validate_row(row: Mapping[str, Any]) -> list[str]:
             "views",
             f"{triples} is not a layout of subset {subset.name!r}; expected one of {expected}",
         )
+    return triples
 
+
+def _check_videos(videos: Any, triples: list[ViewTriple], err: Report) -> None:
+    """One non-empty video per video view."""
     video_views = [t[0] for t in triples if t[2] == "video"]
-    videos = row["videos"]
     if not isinstance(videos, list):
         err("videos", "must be a list")
         videos = []
@@ -159,8 +188,10 @@ def validate_row(row: Mapping[str, Any]) -> list[str]:
         if not _media_has_content(v):
             err("videos", f"video {i} ({video_views[i] if i < len(video_views) else '?'}) is empty")
 
+
+def _check_frames(frames: Any, triples: list[ViewTriple], err: Report) -> None:
+    """A start and an end image per frame view, and nothing else."""
     frame_views = [t[0] for t in triples if t[2] == "frames"]
-    frames = row["frames"]
     if not isinstance(frames, list):
         err("frames", "must be a list")
         frames = []
@@ -183,33 +214,35 @@ def validate_row(row: Mapping[str, Any]) -> list[str]:
     if sorted(seen) != sorted(expected_frames):
         err("frames", f"expected a start and an end frame per frame view {frame_views}, got {seen}")
 
-    prov = row["provenance"]
+
+def _check_provenance(prov: Any, subset: Subset | None, err: Report) -> None:
+    """Every provenance field a string or null, the registry's domain / failure origin /
+    rollout generation, ``extra`` a JSON object."""
     if not isinstance(prov, Mapping):
         err("provenance", "must be a mapping")
-    else:
-        for name in PROVENANCE_FIELDS:
-            if name not in prov:
-                err("provenance", f"field {name!r} is missing")
-            elif prov[name] is not None and not isinstance(prov[name], str):
-                err("provenance", f"field {name!r} must be a string or null, got {prov[name]!r}")
-        for name in set(prov) - set(PROVENANCE_FIELDS):
-            err("provenance", f"field {name!r} is not a provenance field")
-        if subset is not None:
-            for name, want in (
-                ("domain", subset.domain),
-                ("failure_origin", subset.failure_origin),
-                ("rollout_generation", subset.rollout_generation),
-            ):
-                if prov.get(name) != want:
-                    err("provenance", f"{name} is {prov.get(name)!r}; the registry says {want!r}")
-        extra = prov.get("extra")
-        if isinstance(extra, str):
-            try:
-                if not isinstance(json.loads(extra), dict):
-                    err("provenance", "extra must be a JSON object")
-            except json.JSONDecodeError as exc:
-                err("provenance", f"extra is not valid JSON ({exc})")
-    return errors
+        return
+    for name in PROVENANCE_FIELDS:
+        if name not in prov:
+            err("provenance", f"field {name!r} is missing")
+        elif prov[name] is not None and not isinstance(prov[name], str):
+            err("provenance", f"field {name!r} must be a string or null, got {prov[name]!r}")
+    for name in set(prov) - set(PROVENANCE_FIELDS):
+        err("provenance", f"field {name!r} is not a provenance field")
+    if subset is not None:
+        for name, want in (
+            ("domain", subset.domain),
+            ("failure_origin", subset.failure_origin),
+            ("rollout_generation", subset.rollout_generation),
+        ):
+            if prov.get(name) != want:
+                err("provenance", f"{name} is {prov.get(name)!r}; the registry says {want!r}")
+    extra = prov.get("extra")
+    if isinstance(extra, str):
+        try:
+            if not isinstance(json.loads(extra), dict):
+                err("provenance", "extra must be a JSON object")
+        except json.JSONDecodeError as exc:
+            err("provenance", f"extra is not valid JSON ({exc})")
 
 
 def check_row(row: Mapping[str, Any]) -> None:
