@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import ast
 from collections import defaultdict, deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from failbench_hf._moved import MOVED
+from failbench_hf._moved import new_name
 
 PACKAGE = "failbench_hf"
 PACKAGE_DIR = Path(__file__).resolve().parent.parent / PACKAGE
@@ -93,14 +94,16 @@ def _statements(tree: ast.AST):
         stack.extend((child, inner) for child in ast.iter_child_nodes(node))
 
 
-def read_graph(root: Path, package: str = PACKAGE, moved: dict[str, str] | None = None) -> Graph:
-    """The import graph of the package whose folder is ``root``."""
-    moved = MOVED if moved is None else moved
+def read_graph(
+    root: Path, package: str = PACKAGE, moved: Callable[[str], str | None] = new_name
+) -> Graph:
+    """The import graph of the package whose folder is ``root``; ``moved`` gives an old module
+    path's new home (None when it did not move)."""
     files = {module_name(p, root, package): p for p in sorted(root.rglob("*.py"))}
     modules = set(files)
 
     def home(name: str) -> str:
-        return moved.get(name, name)
+        return moved(name) or name
 
     def known(name: str) -> bool:
         return home(name) in modules
@@ -304,7 +307,7 @@ def test_reader_resolves_relative_aliased_and_function_level_imports(tmp_path):
             "new.py": "",
         },
     )
-    graph = read_graph(root, "pkg", moved={"pkg.old": "pkg.new"})
+    graph = read_graph(root, "pkg", moved={"pkg.old": "pkg.new"}.get)
     got = {(i.importer, i.target, i.names, i.lazy) for i in graph.imports}
     assert got == {
         ("pkg.a", "pkg.b", (), False),
@@ -332,4 +335,4 @@ def test_reader_finds_a_long_cycle_once(tmp_path):
             "d.py": "from . import a\n",
         },
     )
-    assert cycles(read_graph(root, "pkg", moved={})) == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
+    assert cycles(read_graph(root, "pkg", moved={}.get)) == [["pkg.a", "pkg.b", "pkg.c", "pkg.a"]]
