@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.machinery
+import importlib.util
 import sys
 from types import ModuleType
 
@@ -74,7 +75,9 @@ class MovedFinder:
         self, name: str, path: object = None, target: object = None
     ) -> importlib.machinery.ModuleSpec | None:
         new = new_name(name)
-        if new is None:
+        # A name whose new home does not exist either is not found (so importlib.util.find_spec
+        # answers None for it, as it did before the move).
+        if new is None or importlib.util.find_spec(new) is None:
             return None
         return importlib.machinery.ModuleSpec(name, _AliasLoader(new))
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import subprocess
 import sys
 
@@ -73,3 +74,5 @@ def test_names_that_never_existed_still_fail():
         importlib.import_module("failbench_hf.eval.no_such_module")
     with pytest.raises(ModuleNotFoundError):
         importlib.import_module("failbench_hf.build.no_such_module")
+    assert importlib.util.find_spec("failbench_hf.build.rules.no_such_subset") is None
+    assert importlib.util.find_spec("failbench_hf.build.rules.phail") is not None
