@@ -5,7 +5,7 @@ members' answers), a ``config.json`` naming the members and the rule, and its sc
 any run's (joined to the dataset's labels) and written as every run's results are
 (:func:`failbench_hf.eval.rundir.write_results`): a vote that does not cover the task's
 selection is headed INCOMPLETE and records its coverage. The rule is
-:data:`failbench_hf.analysis.VOTE_RULE`. Only samples every member answered are voted on; how
+:data:`failbench_hf.results.analysis.VOTE_RULE`. Only samples every member answered are voted on; how
 many were left out is printed.
 """
 
@@ -28,11 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .. import __version__
-    from ..analysis import VOTE_RULE, ensemble
     from ..atomic import write_text_atomic
     from ..eval.join import JoinError, join_path, run_context, score_joined
     from ..eval.predictions import PREDICTIONS_FILE, PredictionRecord
     from ..eval.rundir import write_config, write_results
+    from ..results.analysis import VOTE_RULE, ensemble
 
     out = Path(args.out)
     try:

@@ -1,7 +1,7 @@
 """Scores come from the dataset's labels: the join of answers onto the dataset, with coverage.
 
 Every score the package reports of a finished run or a submission (``failbench score``, the
-leaderboard, ``validate``, every analysis in :mod:`failbench_hf.analysis`) goes through
+leaderboard, ``validate``, every analysis in :mod:`failbench_hf.results.analysis`) goes through
 :func:`join`: the answers' sample ids are looked up in the dataset's index (``sample_id``,
 ``subset``, ``label``), and the label scored is the dataset's. A label written in the answers
 is never used; one that disagrees with the dataset is a problem naming the samples (a file whose
@@ -138,7 +138,7 @@ class Reference:
 def _view_filter_solver(task: Any, detector: Any | None) -> Any:
     # Imported here: the solver loads the media stack, which a join of answers needs only to
     # apply the view filter (the analyses and the leaderboard import this module for less).
-    from ..build.mini import cache_root
+    from ..resources import cache_root
     from .solver import Solver
 
     # Which rows a task keeps depends on the task's view filter alone (Solver.keeps reads task
@@ -156,7 +156,7 @@ def _folder_state(dataset: str) -> tuple[Any, ...] | None:
     """A local dataset folder's files with sizes and mtimes (any change changes it), or None
     for a Hub id (never cached here: ``datasets`` keeps its own cache of downloads)."""
     if dataset == "mini":
-        from ..build.mini import ensure_mini_dataset
+        from ..builder.mini import ensure_mini_dataset
 
         folder = ensure_mini_dataset()
     else:

@@ -237,7 +237,7 @@ def _plan(opts: RunOptions) -> RunPlan:
 
 def _media_cache() -> Path:
     """Where decoded media is cached between runs."""
-    from ..build.mini import cache_root
+    from ..resources import cache_root
 
     return cache_root() / "media"
 

@@ -29,21 +29,14 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from .. import __version__
+from ..resources import cache_root  # re-exported: callers name mini.cache_root
 from ..subsets import SUBSETS, parse_subset_list
 from .outdir import remove_tree
 
 COMPLETE_NAME = "COMPLETE"
 _PACKAGE = Path(__file__).resolve().parent.parent
 # What decides the mini dataset's bytes; hashed into the cache key.
-_FINGERPRINTED = ("fixtures", "sources", "build", "subsets.py", "schema.py", "media.py")
-
-
-def cache_root(cache_dir: str | Path | None = None) -> Path:
-    """``cache_dir``, else ``$FAILBENCH_CACHE``, else ``~/.cache/failbench``."""
-    if cache_dir is not None:
-        return Path(cache_dir)
-    env = os.environ.get("FAILBENCH_CACHE")
-    return Path(env) if env else Path.home() / ".cache" / "failbench"
+_FINGERPRINTED = ("fixtures", "sources", "builder", "subsets.py", "schema.py", "media.py")
 
 
 def code_fingerprint() -> str:
@@ -136,7 +129,7 @@ def ensure_mini_dataset(
     use that; the default is all 14 and is what ``--dataset mini`` means).
     """
     from .. import fixtures
-    from .builder import build
+    from .pipeline import build
 
     names = parse_subset_list(subsets)
     root = cache_root(cache_dir)
