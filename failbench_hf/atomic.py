@@ -10,9 +10,12 @@ folder the package replaces (a dataset build, a browser, a staged Space) goes th
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import json
 import os
 import shutil
+import sys
 import tempfile
 import uuid
 from pathlib import Path
@@ -49,13 +52,57 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
     return write_text_atomic(path, text)
 
 
+_RENAME_EXCHANGE = 2  # linux/fs.h
+_AT_FDCWD = -100
+
+
+def _load_renameat2():
+    """glibc's ``renameat2`` (Linux 3.15+, glibc 2.28+), or None where there is none."""
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_renameat2 = _load_renameat2()
+
+
+def exchange_paths(a: Path, b: Path) -> bool:
+    """Swap what ``a`` and ``b`` name in one atomic step (``renameat2(RENAME_EXCHANGE)``).
+
+    Returns False, having changed nothing, where the system or the file system cannot do it
+    (not Linux, an old kernel or libc, a file system without the flag); the caller then falls
+    back to two renames. Raises OSError for any other failure.
+    """
+    if _renameat2 is None:
+        return False
+    rc = _renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE)
+    if rc == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+        return False
+    raise OSError(err, os.strerror(err), str(a), None, str(b))
+
+
 def swap_folder(staged: Path, target: Path, old_prefix: str) -> Path | None:
     """Put the finished folder ``staged`` at ``target``, replacing what is there.
 
-    A folder cannot be renamed over another, so an existing ``target`` is first renamed aside
-    to ``<old_prefix><hex>`` beside it; if putting ``staged`` in place then fails, the old
-    folder is put back, so there is never no ``target``. The caller has already decided that
-    ``target`` may be replaced (each caller recognises its own folders by a marker).
+    Where the system allows it (Linux), the two folders trade names in one atomic step
+    (:func:`exchange_paths`): at no moment is there no ``target``, and a SIGKILL at any point
+    leaves either the old folder at ``target`` and the new one at ``staged``, or the other way
+    round. The old folder is then renamed to ``<old_prefix><hex>`` beside it. Elsewhere an
+    existing ``target`` is first renamed aside to ``<old_prefix><hex>``; if putting ``staged``
+    in place then fails, the old folder is put back, so a failure never leaves no ``target``
+    (a kill between the two renames does, for that instant). The caller has already decided
+    that ``target`` may be replaced (each caller recognises its own folders by a marker), and
+    recognises both ``staged``'s name and ``old_prefix`` as its own leftovers.
 
     Returns the moved-aside folder for the caller to remove (``None`` when there was none): a
     caller whose leftovers carry a marker removes it with a cleanup that never raises, so a
@@ -65,6 +112,12 @@ def swap_folder(staged: Path, target: Path, old_prefix: str) -> Path | None:
         staged.rename(target)
         return None
     old = target.parent / f"{old_prefix}{uuid.uuid4().hex[:8]}"
+    if exchange_paths(staged, target):
+        try:
+            staged.rename(old)  # ``staged`` now holds the old folder
+        except OSError:
+            return staged  # still recognisable by the caller under the staged name
+        return old
     target.rename(old)
     try:
         staged.rename(target)

@@ -51,6 +51,11 @@ def test_swap_folder_replaces_and_puts_the_old_folder_back_on_failure(tmp_path, 
     assert [p.name for p in target.iterdir()] == ["newer.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # the old one is gone
 
+    # Where the folders cannot trade names in one step, two renames; a failed second one puts
+    # the old folder back.
+    from failbench_hf import atomic
+
+    monkeypatch.setattr(atomic, "exchange_paths", lambda a, b: False)
     staged.mkdir()
     real_rename = Path.rename
 
@@ -63,3 +68,24 @@ def test_swap_folder_replaces_and_puts_the_old_folder_back_on_failure(tmp_path, 
     with pytest.raises(OSError, match="No space left"):
         swap_folder(staged, target, ".out.old-")
     assert [p.name for p in target.iterdir()] == ["newer.txt"]  # the old folder is back
+
+
+def test_swap_folder_trades_names_in_one_step_where_it_can(tmp_path):
+    """With renameat2(RENAME_EXCHANGE) there is no moment without the target folder."""
+    from failbench_hf.atomic import exchange_paths, swap_folder
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    (a / "from_a").write_text("a")
+    (b / "from_b").write_text("b")
+    if not exchange_paths(a, b):
+        pytest.skip("this system or file system cannot exchange two paths atomically")
+    assert [p.name for p in a.iterdir()] == ["from_b"]
+    assert [p.name for p in b.iterdir()] == ["from_a"]
+    old = swap_folder(a, b, ".b.old-")  # a holds from_b: it goes back to b
+    assert [p.name for p in b.iterdir()] == ["from_b"]
+    assert old is not None and old.name.startswith(".b.old-") and not a.exists()
+    assert [p.name for p in old.iterdir()] == ["from_a"]
+    with pytest.raises(FileNotFoundError):
+        exchange_paths(tmp_path / "missing", b)  # a real error is raised, not a fallback

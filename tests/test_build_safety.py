@@ -220,3 +220,104 @@ def test_a_replaced_build_left_behind_is_removed_too(tmp_path):
     shutil.copytree(out, tmp_path / ".ds.old-0123abcd")
     write_dataset(small_benchmark(1), out)
     assert _leftovers(tmp_path) == []
+
+
+# --- a kill at every step of a swap ---------------------------------------------------------------
+
+_OLD = {".failbench-build", "README.md", "data", "data/a", "data/a/old-0.parquet", "data/old.txt"}
+_NEW = {".failbench-build", "README.md", "data", "data/new.parquet"}
+
+
+def _tree(folder: Path) -> set[str]:
+    return {p.relative_to(folder).as_posix() for p in folder.rglob("*")}
+
+
+def _old_build(out: Path) -> None:
+    if out.exists():
+        shutil.rmtree(out)
+    (out / "data" / "a").mkdir(parents=True)
+    (out / MARKER_NAME).write_text(outdir.MARKER_TEXT)
+    (out / "README.md").write_text("old")
+    (out / "data" / "a" / "old-0.parquet").write_bytes(b"old")
+    (out / "data" / "old.txt").write_text("old")
+
+
+def _build_killed_at(out: Path, step: int) -> bool:
+    """Stage a new build and swap it in for ``out`` in a forked child that SIGKILLs itself just
+    before its ``step``-th file system call (mkdir, flock, rename, exchange, unlink, rmdir);
+    returns whether it was killed (False: it got to the end)."""
+    import fcntl
+
+    from failbench_hf import atomic
+
+    pid = os.fork()
+    if pid == 0:  # the child: never returns into pytest
+        try:
+            count = [0]
+
+            def counted(fn):
+                def call(*args, **kwargs):
+                    count[0] += 1
+                    if count[0] == step:
+                        os.kill(os.getpid(), signal.SIGKILL)
+                    return fn(*args, **kwargs)
+
+                return call
+
+            for name in ("mkdir", "rename", "replace", "unlink", "rmdir"):
+                setattr(os, name, counted(getattr(os, name)))
+            fcntl.flock = counted(fcntl.flock)
+            if atomic._renameat2 is not None:
+                atomic._renameat2 = counted(atomic._renameat2)
+            with outdir.Staging(out) as staging:
+                (staging.path / "data").mkdir()
+                (staging.path / "data" / "new.parquet").write_bytes(b"new")
+                (staging.path / "README.md").write_text("new")
+                staging.replace_target()
+        finally:
+            os._exit(0)
+    _, status = os.waitpid(pid, 0)
+    return os.WIFSIGNALED(status)
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["one-step-swap", "two-renames"])
+def test_a_kill_at_any_moment_of_a_swap_leaves_only_what_the_next_build_removes(
+    tmp_path, monkeypatch, exchange
+):
+    """Before, a SIGKILL while the old build was being deleted could leave ``.DIR.old-*`` without
+    its marker (rmtree had already removed it), which every later build left alone for ever."""
+    from failbench_hf import atomic
+
+    if not exchange:
+        monkeypatch.setattr(atomic, "exchange_paths", lambda a, b: False)
+    elif atomic._renameat2 is None:
+        pytest.skip("no renameat2 on this system")
+    out = tmp_path / "ds"
+    step, no_target = 0, 0
+    while True:
+        step += 1
+        assert step < 200, "the swap never finished"
+        _old_build(out)
+        killed = _build_killed_at(out, step)
+        if out.exists():
+            assert _tree(out) in (_OLD, _NEW), f"step {step}: half a build at --out"
+        else:
+            no_target += 1  # only between the two renames of the fallback
+        outdir.clean_leftovers(out)
+        assert _leftovers(tmp_path) == [], f"step {step}: a leftover the next build leaves alone"
+        if not killed:
+            break
+    assert step > 10  # every call of the staging, the swap and the removal was a kill point
+    assert no_target == (0 if exchange else 1)
+
+
+def test_an_out_that_is_not_utf8_is_refused_before_any_source_is_read(tmp_path, capsys):
+    """Before, the build ran to the end and pyarrow raised UnicodeEncodeError (a traceback)."""
+    from failbench_hf import fixtures
+
+    sources = fixtures.write(tmp_path / "sources", "mini", ["phail"], progress=False)
+    out = os.fsdecode(os.fsencode(tmp_path) + b"/ds\xff")
+    code, err = _build(capsys, "--sources-root", str(sources), "--out", out, "--whole-pool")
+    assert code == 1
+    assert "is not a UTF-8 path" in err and "ds\\xff" in err
+    assert "Traceback" not in err and not os.path.lexists(out)

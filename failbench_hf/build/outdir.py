@@ -15,10 +15,14 @@ is read and again just before the replacement:
 
 Crashed builds. A build writes into ``.DIR.tmp-<pid>-<hex>`` and moves the build it replaces
 to ``.DIR.old-<hex>`` before deleting it. A SIGKILL, a power cut or a full disk can leave either
-behind. Each carries the marker, and a running build holds an exclusive ``flock`` on its marker
-for as long as it writes (the OS releases it when the process dies, however it dies), so the next
-build into the same ``DIR`` removes exactly the leftovers whose marker nobody holds: a concurrent
-build's folder is never touched, and a folder without the marker is never touched either.
+behind, at any moment, so a build's folder is kept recognisable at every moment: it is created
+empty, then gets the marker, and is deleted marker last (:func:`remove_build`), so a leftover is a
+marked build, an empty folder or one holding nothing but a marker (:func:`is_own_leftover`). A
+running build holds an exclusive ``flock`` on its marker for as long as it writes (the OS releases
+it when the process dies, however it dies), so the next build into the same ``DIR`` removes
+exactly the leftovers whose marker nobody holds: a concurrent build's folder is never touched, and
+a folder with anything in it but no marker is never touched either. The swap itself trades the
+two folders' names in one step where the system allows it (:func:`~failbench_hf.atomic.swap_folder`).
 
 Cleanup never raises: on a full disk even closing a file can fail, and an error while cleaning up
 must neither hide the error that caused it nor leave the temporary folder filling the disk.
@@ -69,6 +73,16 @@ def check_out_dir(out: str | Path, *, sources_root: str | Path | None = None) ->
     """Refuse an output folder whose replacement could destroy files; returns it as a Path."""
     out = Path(out)
     real_out = out.resolve()
+    try:
+        # A name that is not UTF-8 reaches Python as lone surrogates, which pyarrow (the parquet
+        # writer) and the card's text cannot encode: refused before any source is read.
+        str(real_out).encode("utf-8")
+    except UnicodeEncodeError:
+        shown = os.fsencode(real_out).decode("utf-8", "backslashreplace")
+        raise OutDirError(
+            f"--out {shown} is not a UTF-8 path; the dataset's files are named in UTF-8, so "
+            "give a folder whose name (and whose parents' names) are UTF-8"
+        ) from None
     cwd = Path.cwd().resolve()
     if real_out == cwd:
         raise OutDirError(
@@ -148,28 +162,114 @@ def remove_tree(path: Path) -> bool:
     return gone
 
 
-def _unlocked(marker: Path) -> bool:
-    """Whether no live process holds the marker's lock (so its build is over, however it ended)."""
+def _lock_nb(marker: Path) -> IO[bytes] | None:
+    """The marker opened and locked without waiting, or None when a live build holds it."""
     try:
-        fh = open(marker, "rb")  # noqa: SIM115 - closed below; flock needs the descriptor
+        fh = open(marker, "rb")  # noqa: SIM115 - the caller closes it; flock needs the descriptor
     except OSError:
-        return False
+        return None
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
-        return False
-    else:
-        fcntl.flock(fh, fcntl.LOCK_UN)
-        return True
-    finally:
         fh.close()
+        return None
+    return fh
+
+
+def _unlocked(marker: Path) -> bool:
+    """Whether no live process holds the marker's lock (so its build is over, however it ended)."""
+    fh = _lock_nb(marker)
+    if fh is None:
+        return False
+    fh.close()
+    return True
+
+
+def is_own_leftover(folder: Path) -> bool:
+    """Whether ``folder`` (named like a temporary sibling) is in a state a build leaves it in.
+
+    A build's folder holds the marker from the moment it is more than empty until the moment it
+    is empty again: :class:`Staging` creates the folder and then the marker (in between it is
+    empty, then it holds a marker being written), and :func:`remove_build` deletes everything
+    but the marker, then the marker, then the folder. So at every moment of a build, a swap and
+    a removal the folder is a marked build, an empty folder, or a folder holding nothing but a
+    (possibly half-written) marker; a SIGKILL at any point leaves one of those. Anything else
+    is not a build's and is never touched.
+    """
+    if is_build(folder):
+        return True
+    try:
+        entries = os.listdir(folder)
+    except OSError:
+        return False
+    if not entries:
+        return True
+    if entries != [MARKER_NAME]:
+        return False
+    marker = folder / MARKER_NAME
+    try:
+        if marker.is_symlink() or not marker.is_file() or marker.stat().st_size > 4096:
+            return False
+        return MARKER_TEXT.startswith(marker.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def remove_build(folder: Path, *, locked: bool = False) -> bool:
+    """Delete a build's folder so that it stays recognisable until it is gone; never raises.
+
+    Everything but the marker goes first, then the marker, then the (empty) folder, while this
+    process holds the marker's lock (so a build running into the folder, or a second cleaner,
+    is never raced; ``locked``: the caller holds it). Returns whether the folder is gone; False
+    also when another live process holds the marker. Errors are logged, never raised.
+    """
+    marker = folder / MARKER_NAME
+    lock = None
+    if not locked and os.path.lexists(marker):
+        lock = _lock_nb(marker)
+        if lock is None:
+            return False  # a live build holds it (or is removing it)
+    try:
+        try:
+            entries = [e for e in os.listdir(folder) if e != MARKER_NAME]
+        except FileNotFoundError:
+            return True
+        except OSError as exc:
+            log.warning("could not list %s (%s); delete it by hand", folder, exc)
+            return False
+        for name in entries:
+            member = folder / name
+            if member.is_dir() and not member.is_symlink():
+                remove_tree(member)
+            else:
+                try:
+                    os.unlink(member)
+                except FileNotFoundError:
+                    pass
+                except OSError as exc:
+                    log.warning("could not remove %s (%s); delete it by hand", member, exc)
+        try:
+            if any(e != MARKER_NAME for e in os.listdir(folder)):
+                return False  # remove_tree said what is in the way; the marker stays
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(marker)
+            os.rmdir(folder)
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            log.warning("could not fully remove %s (%s); delete it by hand", folder, exc)
+        return not os.path.lexists(folder)
+    finally:
+        if lock is not None:
+            with contextlib.suppress(OSError):
+                lock.close()
 
 
 def clean_leftovers(out: str | Path) -> list[Path]:
     """Remove what crashed builds into ``out`` left beside it; returns the folders removed.
 
-    Only siblings named ``.<out>.tmp-*`` / ``.<out>.old-*`` that carry the build marker and whose
-    marker no running build holds. Never raises.
+    Only siblings named ``.<out>.tmp-*`` / ``.<out>.old-*`` in a state a build leaves them in
+    (:func:`is_own_leftover`) and whose marker no running build holds. Never raises.
     """
     out = Path(out)
     prefixes = leftover_prefixes(out)
@@ -181,12 +281,10 @@ def clean_leftovers(out: str | Path) -> list[Path]:
     for p in siblings:
         if not p.name.startswith(prefixes) or p.is_symlink() or not p.is_dir():
             continue
-        if not is_build(p):
+        if not is_own_leftover(p):
             log.warning("%s looks like a build's temporary folder but has no marker: left alone", p)
             continue
-        if not _unlocked(p / MARKER_NAME):
-            continue  # a build running now
-        if remove_tree(p):
+        if remove_build(p):
             log.info("removed %s, left by an interrupted build", p)
             removed.append(p)
     return removed
@@ -197,23 +295,50 @@ class Staging:
 
     def __init__(self, out: Path):
         self.out = out
-        self.path = out.parent / f"{leftover_prefixes(out)[0]}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        self.path = self._new_path()
         self._lock: IO[str] | None = None
+
+    def _new_path(self) -> Path:
+        return (
+            self.out.parent
+            / f"{leftover_prefixes(self.out)[0]}{os.getpid()}-{uuid.uuid4().hex[:8]}"
+        )
 
     def __enter__(self) -> Staging:
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.path.mkdir()
-        try:
-            fh = open(self.path / MARKER_NAME, "w", encoding="utf-8")  # noqa: SIM115 - held open
-            fcntl.flock(fh, fcntl.LOCK_EX)
-            fh.write(MARKER_TEXT)
-            fh.flush()
-            os.chmod(fh.name, 0o644)
-        except BaseException:
-            remove_tree(self.path)
-            raise
-        self._lock = fh
-        return self
+        for _attempt in range(5):
+            self.path.mkdir()
+            # Between the mkdir and the lock the folder is empty or holds a bare marker, which a
+            # concurrent build's cleanup may remove as a crashed build's: then start again.
+            marker = self.path / MARKER_NAME
+            try:
+                fh = open(marker, "w", encoding="utf-8")  # noqa: SIM115 - held open
+            except FileNotFoundError:
+                self.path = self._new_path()
+                continue
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX)
+                if not os.path.samestat(os.fstat(fh.fileno()), os.stat(marker)):
+                    raise FileNotFoundError(marker)
+            except FileNotFoundError:
+                fh.close()
+                self.path = self._new_path()
+                continue
+            except BaseException:
+                remove_build(self.path, locked=True)
+                fh.close()
+                raise
+            try:
+                fh.write(MARKER_TEXT)
+                fh.flush()
+                os.chmod(fh.name, 0o644)
+            except BaseException:
+                remove_build(self.path, locked=True)
+                fh.close()
+                raise
+            self._lock = fh
+            return self
+        raise OutDirError(f"{self.out}: could not create a temporary folder beside it")
 
     def replace_target(self) -> None:
         """Put the staged folder at ``out``; an earlier build there is moved aside, then removed."""
@@ -221,11 +346,11 @@ class Staging:
         old = swap_folder(self.path, self.out, leftover_prefixes(self.out)[1])
         self.path = self.out
         if old is not None:
-            remove_tree(old)  # a failure leaves a marked .old-* folder the next build removes
+            remove_build(old)  # a failure leaves a marked .old-* folder the next build removes
 
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is not None and self.path != self.out:
-            remove_tree(self.path)
+            remove_build(self.path, locked=self._lock is not None)
         if self._lock is not None:
             with contextlib.suppress(OSError):
                 self._lock.close()  # releases the flock
