@@ -16,6 +16,7 @@ test can check that finished samples are never requested again.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import time
 from collections.abc import Sequence
@@ -24,6 +25,27 @@ from typing import Any
 from .base import Backend, BackendError, ModelRequest, ModelResponse, ModelResult
 
 MODES = ("always_failure", "always_success", "random")
+
+
+def _number(name: str, value: object, kind: type[int] | type[float]) -> Any:
+    """``value`` (a YAML number or a ``--model-args`` string) as ``kind``, else a BackendError.
+
+    ``True`` is not a seed, ``"1.5"`` is not a batch size, and ``"inf"`` is not a delay: each
+    is refused with the option's name instead of a ValueError traceback.
+    """
+    what = "an integer" if kind is int else "a finite number"
+    if isinstance(value, bool):
+        raise BackendError(f"baseline: {name} {value!r} must be {what}")
+    try:
+        if kind is int:
+            out = value if isinstance(value, int) else int(str(value).strip(), 10)
+        else:
+            out = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise BackendError(f"baseline: {name} {value!r} must be {what}") from None
+    if kind is float and not math.isfinite(out):
+        raise BackendError(f"baseline: {name} {value!r} must be {what}")
+    return out
 
 
 class BaselineBackend(Backend):
@@ -40,18 +62,18 @@ class BaselineBackend(Backend):
     ) -> None:
         if mode not in MODES:
             raise BackendError(f"baseline: mode {mode!r}; use one of {', '.join(MODES)}")
-        if not 0.0 <= float(p_success) <= 1.0:
-            raise BackendError(f"baseline: p_success {p_success} must lie in [0, 1]")
-        if float(delay_s) < 0:
-            raise BackendError(f"baseline: delay_s {delay_s} must not be negative")
-        if int(batch_size) < 1:
-            raise BackendError(f"baseline: batch_size {batch_size} must be at least 1")
         self.mode = mode
-        self.seed = int(seed)
-        self.p_success = float(p_success)
-        self.delay_s = float(delay_s)
+        self.seed = _number("seed", seed, int)
+        self.p_success = _number("p_success", p_success, float)
+        if not 0.0 <= self.p_success <= 1.0:
+            raise BackendError(f"baseline: p_success {p_success} must lie in [0, 1]")
+        self.delay_s = _number("delay_s", delay_s, float)
+        if not 0.0 <= self.delay_s <= 3600.0:
+            raise BackendError(f"baseline: delay_s {delay_s} must lie in [0, 3600] seconds")
+        self.batch_size = _number("batch_size", batch_size, int)
+        if self.batch_size < 1:
+            raise BackendError(f"baseline: batch_size {batch_size} must be at least 1")
         self.log_requests = log_requests
-        self.batch_size = int(batch_size)
 
     def _answer(self, sample_id: str) -> str:
         if self.mode == "always_failure":
