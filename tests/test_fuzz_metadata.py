@@ -16,6 +16,10 @@ the mutation, and reported together at the end.
 
 The budget is bounded (:data:`MUTATIONS` per subset, and a wall-clock cap per subset) so the
 whole module stays within a few tens of seconds.
+
+A second pass damages whole files instead of values: seeded picks of each subset's metadata files
+are each replaced by a FIFO (which blocked h5py's open for ever), truncated, and byte-flipped past
+their headers (h5py then raised RuntimeError and KeyError): each must be refused by name.
 """
 
 from __future__ import annotations
@@ -25,8 +29,10 @@ import csv
 import io
 import json
 import math
+import os
 import random
 import shutil
+import signal
 import time
 import traceback
 import zipfile
@@ -356,3 +362,86 @@ def test_mutated_metadata_gives_only_package_errors(mini_sources, tmp_path, subs
     ran, problems = fuzz_subset(mini_sources, subset, tmp_path)
     assert ran >= 5, f"{subset}: only {ran} mutations ran"
     assert not problems, f"{subset}: {len(problems)} unhandled error(s):\n" + "\n".join(problems)
+
+
+# --- source files that are damaged or are not files (issue 17, item 10) --------------------------
+
+FILES_PER_SUBSET = 4  # metadata files per subset, each given every damage below
+
+
+class Hung(Exception):
+    """The builder blocked on a file (a FIFO opened by a library): it must refuse it first."""
+
+
+def _fifo(path: Path) -> str:
+    path.unlink()
+    os.mkfifo(path)
+    return "replaced by a FIFO"
+
+
+def _truncated(path: Path) -> str:
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+    return f"truncated to {len(data) // 2} of {len(data)} bytes"
+
+
+def _flipped(path: Path) -> str:
+    data = bytearray(path.read_bytes())
+    step = max(1, len(data) // 40)
+    for i in range(len(data) // 3, len(data), step):  # past most headers: the file still opens
+        data[i] ^= 0x5A
+    path.write_bytes(bytes(data))
+    return f"every {step}th byte flipped from byte {len(data) // 3}"
+
+
+DAMAGES: tuple[Callable[[Path], str], ...] = (_fifo, _truncated, _flipped)
+
+
+def damage_subset(mini_sources: Path, subset: str, work: Path) -> tuple[int, list[str]]:
+    """Each damage on seeded picks of ``subset``'s metadata files; (cases run, problems)."""
+    rng = random.Random(f"{SEED}/damage/{subset}")
+    files = _metadata_files(mini_sources / subset)
+    picked = rng.sample(files, min(FILES_PER_SUBSET, len(files)))
+    problems: list[str] = []
+    ran = 0
+
+    def hung(*_args) -> None:
+        raise Hung
+
+    previous = signal.signal(signal.SIGALRM, hung)
+    try:
+        for i, source_file in enumerate(picked):
+            for damage in DAMAGES:
+                root = work / f"{subset}-{i}-{damage.__name__}"
+                for name in (subset, *NEEDS.get(subset, ())):
+                    shutil.copytree(mini_sources / name, root / name, symlinks=True)
+                target = root / source_file.relative_to(mini_sources)
+                what = damage(target)
+                ran += 1
+                signal.alarm(20)  # a FIFO blocks an open() for ever; the alarm interrupts it
+                try:
+                    _run_builder(root, subset)
+                except ALLOWED:
+                    pass
+                except Hung:
+                    problems.append(f"{target.relative_to(root)} {what}: the build hung")
+                except Exception as exc:  # noqa: BLE001 - the point: nothing else may escape
+                    frame = traceback.extract_tb(exc.__traceback__)[-1]
+                    site = f"{Path(frame.filename).name}:{frame.lineno}"
+                    problems.append(
+                        f"{target.relative_to(root)} {what}: {type(exc).__name__} at {site}: "
+                        f"{str(exc)[:120]}"
+                    )
+                finally:
+                    signal.alarm(0)
+                shutil.rmtree(root)
+    finally:
+        signal.signal(signal.SIGALRM, previous)
+    return ran, problems
+
+
+@pytest.mark.parametrize("subset", list(SUBSETS))
+def test_damaged_source_files_and_fifos_give_only_package_errors(mini_sources, tmp_path, subset):
+    ran, problems = damage_subset(mini_sources, subset, tmp_path)
+    assert ran >= len(DAMAGES), f"{subset}: only {ran} cases ran"
+    assert not problems, f"{subset}: {len(problems)} unhandled case(s):\n" + "\n".join(problems)

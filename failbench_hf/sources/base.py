@@ -13,6 +13,9 @@ import math
 import os
 import re
 import stat
+import tarfile
+import zipfile
+import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from contextvars import ContextVar
@@ -326,6 +329,50 @@ def require_regular_file(path: Path, what: str = "file") -> None:
         raise SourceFormatError(
             path, f"{what} is not a regular file (a device, FIFO, socket or folder)"
         )
+
+
+# Exceptions a file-format library raises for a damaged file (h5py raises RuntimeError for a
+# bad heap, KeyError for a broken link, OSError for a bad superblock; zipfile raises
+# BadZipFile or zlib.error, tarfile TarError). TypeError stays out: it is a bug of ours.
+LIBRARY_ERRORS: tuple[type[BaseException], ...] = (
+    OSError,
+    RuntimeError,
+    KeyError,
+    ValueError,
+    EOFError,
+    zlib.error,
+    zipfile.BadZipFile,
+    tarfile.TarError,
+)
+
+
+@contextlib.contextmanager
+def library_errors(path: Path, what: str = "file") -> Iterator[None]:
+    """Turn what a library raises while it reads ``path`` into a :class:`SourceFormatError`.
+
+    The package's own errors (a :class:`SourceFormatError` raised inside, for a value the file
+    holds) pass through as they are; anything in :data:`LIBRARY_ERRORS` becomes one naming the
+    file and ``what`` it was read as, so a damaged release is an error, never a traceback.
+    """
+    try:
+        yield
+    except SourceFormatError:
+        raise
+    except LIBRARY_ERRORS as exc:
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise SourceFormatError(path, f"damaged {what}: {detail}") from exc
+
+
+def open_source_file(path: Path, opener: Callable[[Path], Any], what: str = "file") -> Any:
+    """``opener(path)`` after :func:`require_regular_file`, its errors as :func:`library_errors`.
+
+    The one way an adapter hands a source file to a library (h5py, zipfile, tarfile): a FIFO
+    or device is refused before the library opens it (it would block or never end), and a file
+    the library cannot open is an error naming it.
+    """
+    require_regular_file(path, what)
+    with library_errors(path, what):
+        return opener(path)
 
 
 # --- values an adapter does not recognise ---------------------------------------------------------

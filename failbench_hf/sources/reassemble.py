@@ -54,6 +54,7 @@ from __future__ import annotations
 import io
 import logging
 import math
+import os
 import zipfile
 from collections.abc import Iterator
 from functools import partial
@@ -64,7 +65,17 @@ import h5py
 import numpy as np
 
 from ..media import cut_clip, probe_video
-from .base import Candidate, LoadedMedia, SourceFormatError, View, unrecognised
+from .base import (
+    LIBRARY_ERRORS,
+    Candidate,
+    LoadedMedia,
+    SourceFormatError,
+    View,
+    library_errors,
+    open_source_file,
+    require_regular_file,
+    unrecognised,
+)
 
 log = logging.getLogger(__name__)
 
@@ -160,23 +171,37 @@ def failure_type_of(low_level: list[tuple[float, str, bool]]) -> str:
     return UNATTRIBUTED
 
 
+# A split list is a few hundred names; a member claiming more is not the official split.
+_MAX_SPLIT_BYTES = 1 << 20
+
+
+def _split_text(data: bytes, where: str | Path) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SourceFormatError(where, f"the test split is not UTF-8 text ({exc})") from None
+
+
 def _test_recordings(source_dir: Path) -> set[str]:
     zpath, folder = source_dir / "splits.zip", source_dir / "splits"
-    if zpath.is_file():
-        try:
-            with zipfile.ZipFile(zpath) as zf:
-                members = {Path(n).name: n for n in zf.namelist() if not n.endswith("/")}
-                if "test.txt" not in members:
-                    raise SourceFormatError(
-                        zpath,
-                        f"expected a test.txt member listing recordings; has {sorted(members)}",
-                    )
-                text = zf.read(members["test.txt"]).decode("utf-8")
-                where = f"{zpath}:{members['test.txt']}"
-        except zipfile.BadZipFile as exc:
-            raise SourceFormatError(zpath, f"not a zip file ({exc})") from exc
-    elif (folder / "test.txt").is_file():
-        text, where = (folder / "test.txt").read_text(encoding="utf-8"), str(folder / "test.txt")
+    if os.path.lexists(zpath):
+        zf = open_source_file(zpath, zipfile.ZipFile, "splits zip")
+        with zf, library_errors(zpath, "splits zip"):
+            members = {Path(n).name: n for n in zf.namelist() if not n.endswith("/")}
+            if "test.txt" not in members:
+                raise SourceFormatError(
+                    zpath,
+                    f"expected a test.txt member listing recordings; has {sorted(members)}",
+                )
+            where = f"{zpath}:{members['test.txt']}"
+            if zf.getinfo(members["test.txt"]).file_size > _MAX_SPLIT_BYTES:
+                raise SourceFormatError(where, "is larger than a split list can be (1 MiB)")
+            text = _split_text(zf.read(members["test.txt"]), where)
+    elif os.path.lexists(folder / "test.txt"):
+        path = folder / "test.txt"
+        require_regular_file(path, "split list")
+        with library_errors(path, "split list"):
+            text, where = _split_text(path.read_bytes(), path), str(path)
     else:
         raise SourceFormatError(
             zpath, "missing: expected the official split as splits.zip (or splits/test.txt)"
@@ -188,15 +213,112 @@ def _test_recordings(source_dir: Path) -> set[str]:
     return names
 
 
+def _open_h5(path: Path) -> h5py.File:
+    """A recording opened for reading, after the regular-file check (a FIFO would block)."""
+    require_regular_file(path, "HDF5 recording")
+    try:
+        return h5py.File(path, "r")
+    except LIBRARY_ERRORS as exc:
+        raise SourceFormatError(path, f"cannot open as HDF5 ({exc})") from exc
+
+
 def _cut(h5_path: Path, blob: str, first: int, last: int, label: str) -> bytes:
-    with h5py.File(h5_path, "r") as f:
+    f = _open_h5(h5_path)
+    with f, library_errors(h5_path, "HDF5 recording"):
         data = f[blob][()]
-    raw = data.tobytes() if isinstance(data, np.void | np.ndarray) else bytes(data)
+        raw = data.tobytes() if isinstance(data, np.void | np.ndarray) else bytes(data)
     fps = probe_video(raw, name=label, decode=False).fps
     if not fps:
         raise SourceFormatError(h5_path, f"{blob}: the video blob states no frame rate")
     # Frame k plays at k / fps inside the blob; cut by frame time, half a frame either side.
     return cut_clip(raw, (first - 0.5) / fps if first else 0.0, (last + 0.4) / fps, name=label)
+
+
+def _read_recording(path: Path, stem: str, skipped: list[str]) -> Iterator[Candidate]:
+    """The candidates of one recording; a damaged file is an error naming it."""
+    f = _open_h5(path)
+    # library_errors only wraps h5py's reading: a yield hands control to the caller, whose own
+    # exceptions never come back in here.
+    with f, library_errors(path, "HDF5 recording"):
+        if "segments_info" not in f:
+            raise SourceFormatError(path, "no segments_info group")
+        stamps: dict[str, np.ndarray] = {}
+        for _, (blob, _) in CAMERAS.items():
+            if blob in f and f"timestamps/{blob}" in f:
+                try:
+                    stamps[blob] = np.asarray(f[f"timestamps/{blob}"][()], dtype=float)
+                except (TypeError, ValueError) as exc:
+                    raise SourceFormatError(
+                        path, f"timestamps/{blob} is not an array of seconds ({exc})"
+                    ) from exc
+                if stamps[blob].ndim != 1:
+                    raise SourceFormatError(path, f"timestamps/{blob} is not a 1-d array")
+            else:
+                stamps[blob] = np.empty(0)
+        segs = f["segments_info"]
+        for key in _ordered(segs, f"{path}: segments_info"):
+            seg = segs[key]
+            where = f"{path}: segments_info/{key}"
+            text = _text(_field(seg, "text", where), where)
+            if text == IDLE_TEXT:
+                continue
+            start = _seconds(_field(seg, "start", where), "start", where)
+            end = _seconds(_field(seg, "end", where), "end", where)
+            ok = _bool(_field(seg, "success", where), where)
+            if ok is None:
+                continue  # listed by `sources check`
+            low_group = seg.get("low_level") or seg.get("Low_level")
+            low: list[tuple[float, str, bool]] = []
+            known = True  # every low-level skill name and flag recognised
+            if low_group is not None:
+                for j in _ordered(low_group, f"{where}/low_level"):
+                    sub = low_group[j]
+                    w = f"{where}/low_level/{j}"
+                    skill = skill_name(_text(_field(sub, "text", w), w), w)
+                    done = _bool(_field(sub, "success", w), w)
+                    known = known and skill is not None and done is not None
+                    low.append(
+                        (_seconds(_field(sub, "start", w), "start", w), skill or "", bool(done))
+                    )
+            if not known:
+                continue  # listed by `sources check`
+            frames: dict[str, tuple[int, int]] = {}
+            for blob, ts in stamps.items():
+                idx = np.flatnonzero((ts >= start) & (ts <= end))
+                if idx.size:
+                    frames[blob] = (int(idx[0]), int(idx[-1]))
+            if len(frames) < len(CAMERAS):
+                skipped.append(f"{stem}/{key}")
+                continue
+            views = []
+            for name, (blob, role) in CAMERAS.items():
+                first, last = frames[blob]
+                label = f"{path.name}:{blob}[{start:.3f},{end:.3f}]"
+                media = LoadedMedia(partial(_cut, path, blob, first, last, label), label)
+                views.append(View(name, role, "video", camera=blob, video=media))
+            verb, _, obj = text.rstrip(".").partition(" ")
+            yield Candidate(
+                subset=SUBSET,
+                source_key=f"{stem}/{key}",
+                instruction=text,
+                label=int(ok),
+                raw_label=str(ok),
+                task=text,
+                robot=ROBOT,
+                views=tuple(views),
+                split="test",
+                episode_id=stem,
+                failure_type=None if ok else failure_type_of(low),
+                attributes={
+                    "recording": stem,
+                    "segment": int(key),
+                    "action": verb,
+                    "object": obj,
+                    "start": start,
+                    "end": end,
+                    "low_level": [[name, succ] for _, name, succ in low],
+                },
+            )
 
 
 def read(source_dir: Path) -> Iterator[Candidate]:
@@ -219,90 +341,7 @@ def read(source_dir: Path) -> Iterator[Candidate]:
     skipped: list[str] = []
     for stem in sorted(test & set(files)):
         path = files[stem]
-        try:
-            f = h5py.File(path, "r")
-        except OSError as exc:
-            raise SourceFormatError(path, f"cannot open as HDF5 ({exc})") from exc
-        with f:
-            if "segments_info" not in f:
-                raise SourceFormatError(path, "no segments_info group")
-            stamps: dict[str, np.ndarray] = {}
-            for _, (blob, _) in CAMERAS.items():
-                if blob in f and f"timestamps/{blob}" in f:
-                    try:
-                        stamps[blob] = np.asarray(f[f"timestamps/{blob}"][()], dtype=float)
-                    except (TypeError, ValueError) as exc:
-                        raise SourceFormatError(
-                            path, f"timestamps/{blob} is not an array of seconds ({exc})"
-                        ) from exc
-                    if stamps[blob].ndim != 1:
-                        raise SourceFormatError(path, f"timestamps/{blob} is not a 1-d array")
-                else:
-                    stamps[blob] = np.empty(0)
-            segs = f["segments_info"]
-            for key in _ordered(segs, f"{path}: segments_info"):
-                seg = segs[key]
-                where = f"{path}: segments_info/{key}"
-                text = _text(_field(seg, "text", where), where)
-                if text == IDLE_TEXT:
-                    continue
-                start = _seconds(_field(seg, "start", where), "start", where)
-                end = _seconds(_field(seg, "end", where), "end", where)
-                ok = _bool(_field(seg, "success", where), where)
-                if ok is None:
-                    continue  # listed by `sources check`
-                low_group = seg.get("low_level") or seg.get("Low_level")
-                low: list[tuple[float, str, bool]] = []
-                known = True  # every low-level skill name and flag recognised
-                if low_group is not None:
-                    for j in _ordered(low_group, f"{where}/low_level"):
-                        sub = low_group[j]
-                        w = f"{where}/low_level/{j}"
-                        skill = skill_name(_text(_field(sub, "text", w), w), w)
-                        done = _bool(_field(sub, "success", w), w)
-                        known = known and skill is not None and done is not None
-                        low.append(
-                            (_seconds(_field(sub, "start", w), "start", w), skill or "", bool(done))
-                        )
-                if not known:
-                    continue  # listed by `sources check`
-                frames: dict[str, tuple[int, int]] = {}
-                for blob, ts in stamps.items():
-                    idx = np.flatnonzero((ts >= start) & (ts <= end))
-                    if idx.size:
-                        frames[blob] = (int(idx[0]), int(idx[-1]))
-                if len(frames) < len(CAMERAS):
-                    skipped.append(f"{stem}/{key}")
-                    continue
-                views = []
-                for name, (blob, role) in CAMERAS.items():
-                    first, last = frames[blob]
-                    label = f"{path.name}:{blob}[{start:.3f},{end:.3f}]"
-                    media = LoadedMedia(partial(_cut, path, blob, first, last, label), label)
-                    views.append(View(name, role, "video", camera=blob, video=media))
-                verb, _, obj = text.rstrip(".").partition(" ")
-                yield Candidate(
-                    subset=SUBSET,
-                    source_key=f"{stem}/{key}",
-                    instruction=text,
-                    label=int(ok),
-                    raw_label=str(ok),
-                    task=text,
-                    robot=ROBOT,
-                    views=tuple(views),
-                    split="test",
-                    episode_id=stem,
-                    failure_type=None if ok else failure_type_of(low),
-                    attributes={
-                        "recording": stem,
-                        "segment": int(key),
-                        "action": verb,
-                        "object": obj,
-                        "start": start,
-                        "end": end,
-                        "low_level": [[name, succ] for _, name, succ in low],
-                    },
-                )
+        yield from _read_recording(path, stem, skipped)
     if skipped:
         log.warning(
             "reassemble: %d segments skipped: a camera has no frame in the segment (first: %s)",

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import io
+import os
+import subprocess
+import sys
 import zipfile
 from collections import Counter
+from pathlib import Path
 
 import h5py
 import pytest
@@ -130,3 +134,70 @@ def test_wrong_layout_and_empty(tmp_path):
 
 def test_fixture_is_byte_deterministic(tmp_path):
     support.assert_fixture_deterministic(NAME, tmp_path)
+
+
+# --- files that are not what they claim (issue 17, item 10) -------------------------------------
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run(
+        [sys.executable, "-m", "failbench_hf.cli", *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,  # a FIFO opened by h5py blocked for ever: the timeout is the failure
+    )
+
+
+def test_a_fifo_recording_is_refused_by_build_and_sources_check(mini_root, tmp_path_factory):
+    rec = sorted((mini_root / NAME / "data").glob("*.h5"))[0]
+    rec.unlink()
+    os.mkfifo(rec)
+    support.read_fails(NAME, mini_root, rf"{rec.name}: HDF5 recording is not a regular file")
+    out = tmp_path_factory.mktemp("out") / "ds"  # outside the sources root
+    for args in (
+        ("build", "--sources-root", str(mini_root), "--out", str(out), "--subsets", NAME),
+        ("sources", "check", "--sources-root", str(mini_root), NAME),
+    ):
+        got = _cli(*args, "--no-progress")
+        assert got.returncode == 1, got.stderr
+        assert f"{rec.name}: HDF5 recording is not a regular file" in got.stdout + got.stderr
+        assert "Traceback" not in got.stderr
+
+
+@pytest.mark.parametrize("damage", ["flipped", "truncated"])
+def test_a_damaged_recording_is_an_error_naming_it(mini_root, damage):
+    """Before: ``RuntimeError: Can't get deprecated info for object (bad local heap signature)``
+    from h5py, as a traceback."""
+    for rec in sorted((mini_root / NAME / "data").glob("*.h5")):
+        data = bytearray(rec.read_bytes())
+        if damage == "flipped":
+            for i in range(2000, len(data), 997):  # past the superblock: it still opens
+                data[i] ^= 0xFF
+        else:
+            data = data[: len(data) // 2]
+        rec.write_bytes(bytes(data))
+    err = support.read_fails(NAME, mini_root)
+    assert ".h5: " in str(err) and ("damaged HDF5" in str(err) or "cannot open" in str(err))
+
+
+def test_split_lists_that_are_not_text_or_not_files(mini_root):
+    tree = mini_root / NAME
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w") as zf:
+        zf.writestr("splits/test.txt", b"\xff\xfe2025-01-09\n")
+    (tree / "splits.zip").write_bytes(buf.getvalue())
+    support.read_fails(NAME, mini_root, r"splits/test.txt: the test split is not UTF-8")
+    (tree / "splits.zip").unlink()
+    os.mkfifo(tree / "splits.zip")
+    support.read_fails(NAME, mini_root, r"splits.zip: splits zip is not a regular file")
+    (tree / "splits.zip").unlink()
+    (tree / "splits.zip").write_bytes(b"PK\x03\x04 not a zip")
+    support.read_fails(NAME, mini_root, r"splits.zip: damaged splits zip")
+    (tree / "splits.zip").unlink()
+    (tree / "splits").mkdir()
+    (tree / "splits" / "test.txt").write_bytes(b"\xff\n")
+    support.read_fails(NAME, mini_root, r"test.txt: the test split is not UTF-8")
