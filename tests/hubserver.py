@@ -10,6 +10,10 @@ Endpoints, as huggingface_hub 2.x calls them (``hf_api.py``: ``dataset_info``,
 * ``HEAD|GET /datasets/<owner>/<name>/resolve/<rev>/<path>``: the file, with ``X-Repo-Commit``,
   ``ETag`` (the git blob id) and ``Content-Length``; ``Range`` is honoured for resumed downloads.
 
+Files named in ``Repo.lfs`` are listed as LFS files (``lfs: {oid, size}``, ETag the sha256).
+``Repo.served`` and ``Repo.answer_sha`` make it lie (other bytes than it lists, a ``sha`` that is
+not a commit), for the tests of what ``fetch`` verifies.
+
 Unknown repos and revisions answer 404 with the ``X-Error-Code`` the real Hub sends
 (``RepoNotFound`` / ``RevisionNotFound`` / ``EntryNotFound``). Every request is logged in
 ``requests`` so a test can see which revision was asked for.
@@ -35,6 +39,13 @@ def git_blob_id(data: bytes) -> str:
 class Repo:
     commits: dict[str, dict[str, bytes]] = field(default_factory=dict)  # sha -> path -> bytes
     refs: dict[str, str] = field(default_factory=dict)  # branch -> sha
+    # Files stored in LFS: the tree lists ``lfs: {oid: sha256, size}`` and the file's ETag is the
+    # sha256, as on the real Hub.
+    lfs: set[str] = field(default_factory=set)
+    # A lying Hub, for tests: bytes served for a path instead of the committed ones (the listing
+    # still describes the committed file), and a ``sha`` answered for every revision.
+    served: dict[str, bytes] = field(default_factory=dict)
+    answer_sha: str | None = None
 
     def commit(self, files: dict[str, bytes], branch: str = "main", sha: str = "") -> str:
         """Add a commit holding ``files`` and point ``branch`` at it; returns its sha."""
@@ -113,6 +124,19 @@ class FakeHub:
             return None
         return sha, repo.commits[sha]
 
+    @staticmethod
+    def _tree_entry(repo: Repo, path: str, data: bytes) -> dict:
+        entry = {"type": "file", "path": path, "size": len(data), "oid": git_blob_id(data)}
+        if path in repo.lfs:
+            pointer = f"oid sha256:{hashlib.sha256(data).hexdigest()}\nsize {len(data)}\n"
+            entry["oid"] = git_blob_id(pointer.encode())
+            entry["lfs"] = {
+                "oid": hashlib.sha256(data).hexdigest(),
+                "size": len(data),
+                "pointerSize": len(pointer),
+            }
+        return entry
+
     def _handle(self, h, body: bool) -> None:
         url = urlsplit(h.path)
         path = unquote(url.path)
@@ -126,14 +150,13 @@ class FakeHub:
             if kind == "revision":
                 info = {
                     "id": repo_id,
-                    "sha": sha,
+                    "sha": self.repos[repo_id].answer_sha or sha,
                     "private": False,
                     "siblings": [{"rfilename": p} for p in sorted(files)],
                 }
             else:
                 info = [
-                    {"type": "file", "path": p, "size": len(b), "oid": git_blob_id(b)}
-                    for p, b in sorted(files.items())
+                    self._tree_entry(self.repos[repo_id], p, b) for p, b in sorted(files.items())
                 ]
             data = json.dumps(info).encode()
             return self._send(h, 200, data, {"Content-Type": "application/json"}, body)
@@ -145,8 +168,10 @@ class FakeHub:
             sha, files = found
             if file not in files:
                 return self._error(h, "EntryNotFound", body)
-            data = files[file]
-            headers = {"X-Repo-Commit": sha, "ETag": f'"{git_blob_id(data)}"'}
+            repo = self.repos[repo_id]
+            data = repo.served.get(file, files[file])
+            etag = hashlib.sha256(data).hexdigest() if file in repo.lfs else git_blob_id(data)
+            headers = {"X-Repo-Commit": sha, "ETag": f'"{etag}"'}
             rng = re.fullmatch(r"bytes=(\d+)-", h.headers.get("Range", ""))
             if rng and body:
                 start = int(rng.group(1))

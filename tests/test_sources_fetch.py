@@ -189,3 +189,99 @@ def test_the_dataset_card_names_the_fetched_commits(tmp_path, hub, capsys):
     code = main(["build", "--no-progress", "--sources-root", str(root), "--out", str(out)]
                 + ["--subsets", "roboreward", "--whole-pool"])  # fmt: skip
     assert code == 1 and "not a readable fetch record" in capsys.readouterr().err
+
+
+# --- what a Hub may say (issue 17, item 9) --------------------------------------------------------
+
+RR = "teetone/RoboReward"
+RR_FILE = "test/metadata.jsonl"
+
+
+def _lock(root: Path) -> dict:
+    path = root / LOCK_NAME
+    return json.loads(path.read_text())["repos"] if path.exists() else {}
+
+
+def _snapshot_download_alone(hub: FakeHub, local: Path) -> subprocess.CompletedProcess:
+    """huggingface_hub's own snapshot_download of RoboReward, with nothing of ours around it."""
+    code = (
+        "import sys; from huggingface_hub import snapshot_download; "
+        f"snapshot_download({RR!r}, repo_type='dataset', local_dir=sys.argv[1], "
+        "allow_patterns=['test/*'])"
+    )
+    env = dict(os.environ, HF_ENDPOINT=hub.endpoint, HF_HUB_OFFLINE="0",
+               HF_HOME=str(local.parent / "hf_home_alone"), HF_HUB_DISABLE_PROGRESS_BARS="1")  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-c", code, str(local)], env=env, capture_output=True, text=True
+    )
+
+
+def test_a_file_served_larger_than_listed_is_deleted_and_the_source_fails(tmp_path, hub):
+    """Before: the 8 MiB body was stored for a file the Hub lists at its real (small) size,
+    exit 0, and its commit recorded."""
+    listed = len(hub.repo(RR).commits[hub.repo(RR).refs["main"]][RR_FILE])
+    hub.repo(RR).served[RR_FILE] = b"x" * (8 << 20)
+    alone = _snapshot_download_alone(hub, tmp_path / "alone")
+    assert alone.returncode == 0, alone.stderr  # huggingface_hub itself takes it as it comes
+    assert (tmp_path / "alone" / RR_FILE).stat().st_size == 8 << 20
+
+    root = tmp_path / "root"
+    proc = _fetch(hub, root, "roboreward", "ur5fail")
+    assert proc.returncode == 1
+    assert (
+        f"roboreward: FAILED to fetch datasets/{RR}: {RR_FILE}: the Hub lists {listed} bytes"
+        in proc.stdout
+    )
+    assert f"{8 << 20} bytes came down" in proc.stdout and "deleted" in proc.stdout
+    assert not (root / "roboreward" / RR_FILE).exists()
+    assert RR not in _lock(root) and "paulpacaud/ur5fail_test_dataset" in _lock(root)
+    assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("lfs", [True, False], ids=["lfs-file", "regular-file"])
+def test_a_file_with_other_bytes_than_listed_fails_its_hash(tmp_path, hub, lfs):
+    repo = hub.repo(RR)
+    data = repo.commits[repo.refs["main"]][RR_FILE]
+    if lfs:
+        repo.lfs.add(RR_FILE)
+    repo.served[RR_FILE] = bytes(b ^ 1 for b in data)  # same size, other bytes
+    alone = _snapshot_download_alone(hub, tmp_path / "alone")
+    assert alone.returncode == 0, alone.stderr  # not checked by huggingface_hub (LFS or not)
+    assert (tmp_path / "alone" / RR_FILE).read_bytes() == repo.served[RR_FILE]
+
+    root = tmp_path / "root"
+    proc = _fetch(hub, root, "roboreward")
+    assert proc.returncode == 1
+    kind = "sha256" if lfs else "git id"
+    assert f"{RR_FILE}: {kind} " in proc.stdout and "is not the" in proc.stdout
+    assert not (root / "roboreward" / RR_FILE).exists() and RR not in _lock(root)
+
+    del repo.served[RR_FILE]  # the Hub serves what it lists again: the next fetch takes it
+    proc = _fetch(hub, root, "roboreward")
+    assert proc.returncode == 0, proc.stdout
+    assert (root / "roboreward" / RR_FILE).read_bytes() == data
+
+
+def test_only_a_40_hex_commit_is_used_or_recorded(tmp_path, hub):
+    """Before: a Hub answering ``sha: "main"`` got ``"revision": "main"`` into the lock."""
+    hub.repo(RR).answer_sha = "main"
+    root = tmp_path / "root"
+    proc = _fetch(hub, root, "roboreward")
+    assert proc.returncode == 1
+    assert f"roboreward: FAILED to fetch datasets/{RR}: the Hub's answer" in proc.stdout
+    assert "'main', which is not a 40-hex commit" in proc.stdout
+    assert RR not in _lock(root) and not (root / "roboreward").exists()
+
+    hub.repo(RR).answer_sha = None
+    assert _fetch(hub, root, "roboreward").returncode == 0
+    lock = json.loads((root / LOCK_NAME).read_text())
+    lock["repos"][RR]["revision"] = "main"  # a hand-edited lock
+    (root / LOCK_NAME).write_text(json.dumps(lock))
+    proc = _fetch(hub, root, "roboreward")
+    assert proc.returncode == 1
+    assert f"{LOCK_NAME} (an earlier fetch) gave the revision 'main'" in proc.stdout
+
+    pin = HUB_SOURCES["ur5fail"][0]
+    hub.repo(pin.repo_id).answer_sha = "0" * 40  # the pinned commit answered as another
+    proc = _fetch(hub, root, "ur5fail")
+    assert proc.returncode == 1 and "with the commit '0000000000" in proc.stdout

@@ -13,6 +13,18 @@ cameras FailBench never reads). Each repository comes down with
    (source dossiers in the project's research notes), and say so;
 3. else the repository's current ``main``, resolved to its commit once, before downloading.
 
+Only a full 40-hex commit is ever used or recorded: a Hub (or a lock file) answering ``main`` or a
+short sha where a commit belongs fails that source. After each download every file the patterns
+select is checked against the Hub's own listing at that commit: its size, and its hash (the
+sha256 of an LFS file, the git blob id of any other), the rule ``HfApi.verify_repo_checksums``
+applies. ``snapshot_download`` does not do this itself: huggingface_hub 2.x compares what it
+received only with the ``Content-Length`` of the same server's HEAD answer, never with the
+listing, and hashes nothing it downloads (``file_download.http_get``; its sha256 check runs only
+when it re-uses a file already on disk), so a file listed as 1 byte and served as 300 MiB, or an
+LFS file served with other bytes, came down with exit 0 (tests/test_sources_fetch.py shows both
+through the real library). A file that fails the check is deleted and its source reported as
+failed, never recorded.
+
 Whatever was used is written to ``ROOT/sources.lock.json`` (repo, commit, where the commit came
 from, patterns, file count), atomically. Sources that are not on the Hub (RH20T, REASSEMBLE,
 PhAIL, REFLECT) are printed with where to get them and how to lay them out.
@@ -22,7 +34,9 @@ PhAIL, REFLECT) are printed with where to get them and how to lay them out.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import re
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -40,6 +54,21 @@ LOCK_NAME = "sources.lock.json"
 
 class FetchError(RuntimeError):
     """A fetch that cannot start (offline, a bad sources root, a broken lock file)."""
+
+
+class HubAnswerError(ValueError):
+    """What the Hub (or the lock file) said for one repository cannot be trusted; that source
+    fails, the others go ahead."""
+
+
+_COMMIT = re.compile(r"[0-9a-f]{40}")
+
+
+def _commit(value: object, where: str) -> str:
+    """``value`` if it is a full 40-hex commit, else a :class:`HubAnswerError` naming ``where``."""
+    if isinstance(value, str) and _COMMIT.fullmatch(value):
+        return value
+    raise HubAnswerError(f"{where} gave the revision {value!r:.60}, which is not a 40-hex commit")
 
 
 @dataclass(frozen=True)
@@ -174,19 +203,91 @@ def read_lock(root: Path) -> dict[str, Any]:
 def _resolve(api: Any, repo: HubRepo, lock: dict[str, Any]) -> tuple[str, str]:
     """(commit, where it came from) for ``repo``: the lock, the pin, else main resolved now."""
     recorded = lock["repos"].get(repo.repo_id)
-    if isinstance(recorded, dict) and isinstance(recorded.get("revision"), str):
-        commit, why = recorded["revision"], recorded.get("pinned_by") or "recorded earlier"
+    if isinstance(recorded, dict) and "revision" in recorded:
+        commit = _commit(recorded["revision"], f"{LOCK_NAME} (an earlier fetch)")
+        why = recorded.get("pinned_by") or "recorded earlier"
     elif repo.revision:
-        commit, why = repo.revision, repo.pinned_by
+        commit, why = _commit(repo.revision, "the pin in HUB_SOURCES"), repo.pinned_by
     else:
         info = api.dataset_info(repo.repo_id, revision="main")
-        return str(
-            info.sha
-        ), "main at the time of the first fetch (the paper's revision is unknown)"
+        commit = _commit(info.sha, f"the Hub's answer for datasets/{repo.repo_id}@main")
+        return commit, "main at the time of the first fetch (the paper's revision is unknown)"
     # One cheap request first: a missing repo or commit, or an unreachable Hub, is then said at
     # once, rather than after snapshot_download's retries.
-    api.dataset_info(repo.repo_id, revision=commit)
+    info = api.dataset_info(repo.repo_id, revision=commit)
+    if info.sha is not None and info.sha != commit:
+        raise HubAnswerError(
+            f"the Hub answered datasets/{repo.repo_id}@{commit[:12]} with the commit "
+            f"{info.sha!r:.60}"
+        )
     return commit, why
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _git_blob_id(path: Path, size: int) -> str:
+    h = hashlib.sha1(f"blob {size}\0".encode(), usedforsecurity=False)
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _drop(local: Path, rel: str) -> None:
+    """Delete a file that failed the check, and huggingface_hub's record of its download (else
+    the next fetch would take the file as already there)."""
+    for p in (local / rel, local / ".cache" / "huggingface" / "download" / f"{rel}.metadata"):
+        p.unlink(missing_ok=True)
+
+
+def verify_download(api: Any, repo: HubRepo, commit: str, local: Path) -> list[str]:
+    """Check every file ``repo``'s patterns select at ``commit`` against the Hub's listing.
+
+    Size first (cheap, and what catches a 300 MiB body for a 1-byte file), then the hash: the
+    LFS sha256 when the listing has one, else the git blob id. Returns the problems, one line
+    per file, after deleting each file that failed; an empty list means all is as listed.
+    """
+    from huggingface_hub.hf_api import RepoFile
+    from huggingface_hub.utils import filter_repo_objects
+
+    listed = {
+        f.path: f
+        for f in api.list_repo_tree(
+            repo.repo_id, recursive=True, revision=commit, repo_type="dataset"
+        )
+        if isinstance(f, RepoFile)
+    }
+    wanted = filter_repo_objects(listed, allow_patterns=list(repo.allow_patterns))
+    problems: list[str] = []
+    for rel in sorted(wanted):
+        entry, path = listed[rel], local / rel
+        lfs = entry.lfs
+        size = int(lfs.size if lfs is not None else entry.size)
+        try:
+            got = path.stat().st_size if path.is_file() and not path.is_symlink() else None
+        except OSError:
+            got = None
+        if got is None:
+            problems.append(f"{rel}: listed by the Hub but not downloaded")
+            continue
+        if got != size:
+            problems.append(f"{rel}: the Hub lists {size} bytes, {got} bytes came down")
+            _drop(local, rel)
+            continue
+        if lfs is not None and lfs.sha256:
+            expected, actual, kind = lfs.sha256.lower(), _file_sha256(path), "sha256"
+        else:
+            expected, actual, kind = str(entry.blob_id).lower(), _git_blob_id(path, got), "git id"
+        if actual != expected:
+            problems.append(f"{rel}: {kind} {actual[:12]} is not the {expected[:12]} the Hub lists")
+            _drop(local, rel)
+    return problems
 
 
 def fetch_sources(
@@ -235,6 +336,12 @@ def fetch_sources(
                     local_dir=None if dry_run else local,
                     dry_run=dry_run,
                 )
+                bad = [] if dry_run else verify_download(api, repo, commit, local)
+                if bad:
+                    shown = "; ".join(bad[:3]) + (
+                        f"; ... ({len(bad)} files)" if len(bad) > 3 else ""
+                    )
+                    raise HubAnswerError(f"{shown} (at {commit[:12]}; the bad files were deleted)")
             except (
                 HfHubHTTPError,  # missing repo or revision, gated, server error
                 LocalEntryNotFoundError,  # the Hub unreachable during the download
