@@ -23,10 +23,14 @@ H.264 and AV1 compression.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import os
-from collections.abc import Iterable, Mapping, Sequence
+import threading
+import warnings
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from contextvars import ContextVar
 from dataclasses import dataclass, field, replace
 from fractions import Fraction
 from pathlib import Path
@@ -255,6 +259,130 @@ def probe_video(source: VideoSource, *, name: str | None = None, decode: bool = 
         )
 
 
+# --- reading: how much memory a decode may take ------------------------------------------------
+
+# Pillow's decompression-bomb threshold (about 89.5 million pixels, a 9459x9459 image): above it
+# Pillow only warns (and raises only at twice that), so a 450 KB PNG of 12000x12000 decoded to
+# 430 MB of RGB, and to gigabytes once converted. Here it is a limit, for images and video frames.
+MAX_PIXELS: int = int(PIL.Image.MAX_IMAGE_PIXELS or 89_478_485)
+# What one decode (a view's kept frames, or an image) may hold, unless FAILBENCH_MAX_DECODED_MB
+# says otherwise. 2 GiB is about 22x the paper's 32 frames of 1280x720 and refuses 32 frames of
+# 8K (3.2 GB, which with the decoder's own buffers peaked at about 10 GB).
+DEFAULT_MAX_DECODED_MB = 2048
+MAX_DECODED_ENV = "FAILBENCH_MAX_DECODED_MB"
+
+
+def max_decoded_bytes() -> int:
+    """The decoded-size limit in bytes: ``$FAILBENCH_MAX_DECODED_MB`` MiB, else 2048 MiB."""
+    raw = os.environ.get(MAX_DECODED_ENV, "").strip()
+    if not raw:
+        return DEFAULT_MAX_DECODED_MB << 20
+    try:
+        mb = float(raw)
+    except ValueError:
+        mb = float("nan")
+    if not mb > 0 or mb == float("inf"):
+        raise MediaError(f"{MAX_DECODED_ENV}={raw!r}: expected a positive number of MiB")
+    return int(mb * 2**20)
+
+
+def decoded_nbytes(
+    width: int, height: int, frames: int = 1, *, max_side: int | None = None, channels: int = 3
+) -> int:
+    """The bytes ``frames`` decoded frames of ``width`` x ``height`` take as uint8 RGB, after
+    the ``max_side`` downscale :func:`sample_video` applies."""
+    w, h = _output_size(width, height, max_side)
+    return int(w) * int(h) * channels * int(frames)
+
+
+@dataclass
+class _Budget:
+    limit: int
+    used: int = 0
+    label: str = ""
+
+
+_BUDGET: ContextVar[_Budget | None] = ContextVar("failbench_decode_budget", default=None)
+
+
+@contextlib.contextmanager
+def decode_budget(label: str, limit: int | None = None) -> Iterator[None]:
+    """Count every decode in this context (one sample's views) against one ``limit``.
+
+    Without it each decode is bounded on its own by :func:`max_decoded_bytes`; inside it the
+    decodes together are (the runner wraps one sample's :func:`row_inputs` in it). ``label``
+    names the sample in the error. Per thread: the prefetch pool's workers each have their own.
+    """
+    token = _BUDGET.set(_Budget(max_decoded_bytes() if limit is None else int(limit), 0, label))
+    try:
+        yield
+    finally:
+        _BUDGET.reset(token)
+
+
+def check_decoded_size(
+    label: str,
+    width: int,
+    height: int,
+    frames: int = 1,
+    *,
+    max_side: int | None = None,
+    limit: int | None = None,
+) -> int:
+    """Refuse a decode before it starts when its output would not fit; returns its bytes.
+
+    A picture (image or video frame) over :data:`MAX_PIXELS` is refused whatever ``max_side``
+    says: the decoder holds it at full size before any scaling. Then the kept output, ``frames``
+    x the ``max_side``-scaled size x 3, must fit ``limit`` (default :func:`max_decoded_bytes`)
+    and what is left of an enclosing :func:`decode_budget`, to which it is then charged.
+    Raises :class:`MediaError` naming ``label`` and the limit.
+    """
+    if width < 1 or height < 1:
+        raise MediaError(f"{label}: the stream states no frame size ({width}x{height})")
+    if width * height > MAX_PIXELS:
+        raise MediaError(
+            f"{label}: a {width}x{height} picture is {width * height:,} pixels, over the limit "
+            f"of {MAX_PIXELS:,} (Pillow's decompression-bomb threshold); refused before decoding"
+        )
+    need = decoded_nbytes(width, height, frames, max_side=max_side)
+    own = max_decoded_bytes() if limit is None else int(limit)
+    budget = _BUDGET.get()
+    if need > own:
+        raise MediaError(_too_big(label, need, width, height, frames, max_side, own, "a decode"))
+    if budget is not None:
+        if budget.used + need > budget.limit:
+            what = f"sample {budget.label!r}" if budget.label else "the sample"
+            raise MediaError(
+                _too_big(label, budget.used + need, width, height, frames, max_side,
+                         budget.limit, what)
+            )  # fmt: skip
+        budget.used += need
+    return need
+
+
+def _too_big(
+    label: str,
+    need: int,
+    width: int,
+    height: int,
+    frames: int,
+    max_side: int | None,
+    limit: int,
+    what: str,
+) -> str:
+    scaled = f" scaled to a longest side of {max_side}" if max_side else ""
+    hint = (
+        "a smaller max_side in the task or detector"
+        if max_side
+        else "max_side in the task or detector to decode it scaled down"
+    )
+    return (
+        f"{label}: {frames} frame(s) of {width}x{height}{scaled} decode to "
+        f"{need / 2**20:,.0f} MiB, over the limit of {limit / 2**20:,.0f} MiB for {what} "
+        f"({MAX_DECODED_ENV}); refused before decoding. Set {hint}, or raise the limit"
+    )
+
+
 # --- reading: evenly spaced frames --------------------------------------------------------------
 
 
@@ -438,13 +566,25 @@ def _decode_at(
     indices: np.ndarray,
     max_side: int | None,
     thread_type: str | None,
+    limit: int | None = None,
+    check: bool = True,
 ) -> tuple[np.ndarray | None, int, float]:
     """Decode once, converting only the frames at ``indices``; returns (frames, decoded count, fps).
 
     ``frames`` is None when the stream ended before the last wanted index (the count was wrong).
+    With ``check`` the output's size is checked first (:func:`check_decoded_size`, ``limit``);
+    a second decode of the same clip for the same count passes ``check=False`` (it was checked
+    and charged to the sample's budget once).
     """
     container, stream = _open_video_stream(source, label, thread_type)
     fps = float(stream.average_rate or stream.guessed_rate or 0)
+    width, height = int(stream.codec_context.width or 0), int(stream.codec_context.height or 0)
+    try:
+        if check:  # known from the stream header: an 8K clip is refused before any decoding
+            check_decoded_size(label, width, height, len(indices), max_side=max_side, limit=limit)
+    except MediaError:
+        container.close()
+        raise
     # Unique wanted indices in order, and for each, the output rows it fills (duplicates when
     # the clip is shorter than num_frames).
     wanted, first_row, counts = np.unique(indices, return_index=True, return_counts=True)
@@ -455,6 +595,8 @@ def _decode_at(
     with container:
         try:
             for frame in container.decode(stream):
+                if frame.width * frame.height > MAX_PIXELS:  # a mid-stream change of size
+                    check_decoded_size(label, frame.width, frame.height, 1, limit=limit)
                 if k < len(wanted) and n == wanted[k]:
                     if size is None:
                         size = _output_size(frame.width, frame.height, max_side)
@@ -489,6 +631,7 @@ def sample_video(
     max_side: int | None = None,
     name: str | None = None,
     thread_type: str | None = None,
+    max_bytes: int | None = None,
 ) -> SampledVideo:
     """Sample ``num_frames`` evenly spaced RGB frames from ``video`` (a path or the file's bytes).
 
@@ -508,8 +651,13 @@ def sample_video(
     ``"FRAME"``, ``"SLICE"``); the default leaves PyAV's, which suits a runner that decodes
     several videos in parallel (see benchmarks/media.py). ``name`` is used in error messages.
 
+    Memory is bounded before decoding: the stream's frame size and the count of kept frames give
+    the output's size, which must fit ``max_bytes`` (default :func:`max_decoded_bytes`) and any
+    enclosing :func:`decode_budget` (see :func:`check_decoded_size`); with ``max_side`` it is
+    the scaled size that counts, so a large clip is decoded scaled down when the task allows it.
+
     Raises :class:`MediaError` naming the source for data that is not a video, has no video
-    stream, holds no frames, is truncated or fails to decode.
+    stream, holds no frames, is truncated, fails to decode or would not fit in memory.
     """
     label = _name(video, name)
     if num_frames < 1:
@@ -520,12 +668,14 @@ def sample_video(
     if estimate < 1:
         raise MediaError(f"{label}: the video stream holds no frames")
     indices = frame_indices(estimate, num_frames)
-    frames, decoded, fps = _decode_at(video, label, indices, max_side, thread_type)
+    frames, decoded, fps = _decode_at(video, label, indices, max_side, thread_type, max_bytes)
     if decoded == 0:
         raise MediaError(f"{label}: the video stream holds no decodable frame")
     if decoded != estimate:
         indices = frame_indices(decoded, num_frames)
-        frames, again, fps = _decode_at(video, label, indices, max_side, thread_type)
+        frames, again, fps = _decode_at(
+            video, label, indices, max_side, thread_type, max_bytes, check=False
+        )
         if again != decoded or frames is None:
             raise MediaError(
                 f"{label}: decoding is not repeatable ({decoded} frames, then {again})"
@@ -541,6 +691,7 @@ def sample_frames(
     max_side: int | None = None,
     name: str | None = None,
     thread_type: str | None = None,
+    max_bytes: int | None = None,
 ) -> np.ndarray:
     """``num_frames`` evenly spaced RGB frames of ``video`` as uint8 (T, H, W, 3).
 
@@ -548,19 +699,51 @@ def sample_frames(
     also returns the indices, the decoded frame count and the rate.
     """
     return sample_video(
-        video, num_frames, max_side=max_side, name=name, thread_type=thread_type
+        video,
+        num_frames,
+        max_side=max_side,
+        name=name,
+        thread_type=thread_type,
+        max_bytes=max_bytes,
     ).frames
 
 
 # --- reading: images ----------------------------------------------------------------------------
 
 
-def load_image(image: object, *, name: str | None = None) -> PIL.Image.Image:
+_IMAGE_OPEN_LOCK = threading.Lock()
+
+
+def _open_image(fp: object, label: str) -> PIL.Image.Image:
+    """``PIL.Image.open`` (the header only) with the decompression-bomb warning as an error.
+
+    ``warnings.catch_warnings`` changes the process's filters, so opens take a lock: concurrent
+    prefetch workers never restore each other's filters. Decoding happens outside the lock.
+    """
+    with _IMAGE_OPEN_LOCK, warnings.catch_warnings():
+        warnings.simplefilter("error", PIL.Image.DecompressionBombWarning)
+        try:
+            return PIL.Image.open(fp)  # type: ignore[arg-type]
+        except (PIL.Image.DecompressionBombWarning, PIL.Image.DecompressionBombError) as exc:
+            raise MediaError(
+                f"{label}: refused before decoding, over the limit of {MAX_PIXELS:,} pixels "
+                f"(Pillow's decompression-bomb threshold): {exc}"
+            ) from None
+
+
+def load_image(
+    image: object, *, name: str | None = None, max_bytes: int | None = None
+) -> PIL.Image.Image:
     """An RGB PIL image from a dataset ``Image()`` value: a PIL image, ``{"bytes", "path"}``
     (``Image(decode=False)``), raw bytes or a path. Raises :class:`MediaError` naming ``name``.
+
+    The header's size is checked before the pixels are decoded (:func:`check_decoded_size`:
+    :data:`MAX_PIXELS`, ``max_bytes``, an enclosing :func:`decode_budget`); Pillow's
+    decompression-bomb warning is an error.
     """
     label = name or "image"
     if isinstance(image, PIL.Image.Image):
+        check_decoded_size(label, image.width, image.height, limit=max_bytes)
         return image if image.mode == "RGB" else image.convert("RGB")
     data: bytes | None = None
     path: str | None = None
@@ -575,11 +758,14 @@ def load_image(image: object, *, name: str | None = None) -> PIL.Image.Image:
         raise MediaError(f"{label}: expected an image, bytes or a path, got {type(image).__name__}")
     if not data and not path:
         raise MediaError(f"{label}: the image entry holds neither bytes nor a path")
+    where = f" ({path})" if path and not data else ""
     try:
-        img = PIL.Image.open(io.BytesIO(data) if data else path)  # type: ignore[arg-type]
+        img = _open_image(io.BytesIO(data) if data else path, f"{label}{where}")
+        check_decoded_size(f"{label}{where}", img.width, img.height, limit=max_bytes)
         img.load()
     except (OSError, ValueError, PIL.UnidentifiedImageError) as exc:
-        where = f" ({path})" if path and not data else ""
+        if isinstance(exc, MediaError):
+            raise
         raise MediaError(f"{label}{where}: cannot read as an image ({exc})") from exc
     return img if img.mode == "RGB" else img.convert("RGB")
 
