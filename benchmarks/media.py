@@ -24,12 +24,24 @@ Memory: each case runs in a fresh subprocess that reports its peak RSS (VmHWM fr
 /proc/self/status; ``ru_maxrss`` survives exec on Linux, so a child would inherit the parent's
 peak) after importing everything and opening the clip (the baseline), and after the call.
 
+Decoded-size bound (issue 17, item 6; ``--bounds``, ``--bounds-only``): the peak memory of
+the largest sample of a full build (``--dataset DIR``, a ``failbench build`` of ``failbench
+fixtures --scale full`` or of the real releases; the largest by the size its kept frames and
+images decode to, read from the stream headers) through ``row_inputs`` with the paper's 32
+frames per view, inside one ``decode_budget``; and the cases the bound is for, each in a fresh
+process: an 8K clip of 48 frames (stream-copied from 6 encoded frames, so it is made in seconds)
+sampled at 32 frames (refused), at 32 frames with ``max_side=768`` (decoded scaled down) and,
+for scale, at 8 frames with no bound; a 12000x12000 PNG through ``load_image`` (refused) and
+through plain Pillow (what was done before). The 8K clip at 32 frames with no bound is not run:
+the issue measured it at about 10 GB.
+
 Run: ``python benchmarks/media.py`` (``--help`` for options).
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import resource
@@ -43,10 +55,12 @@ from pathlib import Path
 
 import av
 import numpy as np
+import PIL.Image
 from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from failbench_hf import media  # noqa: E402
 from failbench_hf.media import frame_indices, sample_frames  # noqa: E402
 
 WIDTH, HEIGHT, FPS = 640, 480, 30
@@ -225,6 +239,159 @@ def measure_memory(case: str, path: Path) -> dict:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+# --- decoded-size bound (issue 17, item 6) ------------------------------------------------------
+
+
+def make_8k_clip(path: Path, frames: int = 48, encoded: int = 6) -> None:
+    """An 8K (7680x4320) H.264 clip of ``frames`` frames: ``encoded`` frames encoded once
+    (x264 ultrafast), their packets stream-copied until there are ``frames``."""
+    seed = path.with_name("seed_8k.mp4")
+    out = av.open(str(seed), mode="w")
+    stream = out.add_stream("libx264", rate=FPS)
+    stream.width, stream.height, stream.pix_fmt = 7680, 4320, "yuv420p"
+    stream.options = {"preset": "ultrafast", "crf": "28"}
+    frame = np.zeros((4320, 7680, 3), np.uint8)
+    for i in tqdm(range(encoded), desc="encoding 8K frames", unit="frame"):
+        frame[..., 1] = (np.arange(7680)[None, :] // 64 + 9 * i) % 255
+        for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
+            out.mux(packet)
+    for packet in stream.encode():
+        out.mux(packet)
+    out.close()
+    repeat_clip(seed, path, frames // encoded)
+
+
+def make_bomb_png(path: Path) -> None:
+    """A 12000x12000 RGB PNG of one colour: 144 M pixels in about 450 KB."""
+    PIL.Image.new("RGB", (12000, 12000), (40, 90, 160)).save(path, format="PNG")
+
+
+def _row_decoded_bytes(row: dict, frames_per_view: int = NUM_FRAMES) -> int:
+    """What a row's media decode to (kept frames and images), read from the headers only."""
+    total = 0
+    for entry in row["videos"]:
+        with av.open(io.BytesIO(entry["bytes"])) as container:
+            ctx = container.streams.video[0].codec_context
+            total += media.decoded_nbytes(ctx.width, ctx.height, frames_per_view)
+    for f in row["frames"]:
+        with PIL.Image.open(io.BytesIO(f["image"]["bytes"])) as im:
+            total += media.decoded_nbytes(*im.size)
+    return total
+
+
+def _dataset_rows(dataset: Path):
+    import pyarrow.parquet as pq
+
+    for shard in sorted(dataset.glob("data/*/*.parquet")):
+        yield from pq.read_table(shard).to_pylist()
+
+
+def largest_sample(dataset: Path) -> tuple[str, int, int]:
+    """(sample_id, decoded bytes, rows seen) of the row whose media decode to the most."""
+    best, size, n = "", -1, 0
+    for row in tqdm(_dataset_rows(dataset), desc="sizing samples", unit="row"):
+        n += 1
+        nbytes = _row_decoded_bytes(row)
+        if nbytes > size:
+            best, size = row["sample_id"], nbytes
+    return best, size, n
+
+
+def _bound_child(case: str, arg: str) -> None:
+    base = _peak_rss_kb()
+    outcome = "decoded"
+    t0 = time.perf_counter()
+    try:
+        if case == "row":
+            dataset, sid = arg.split("::", 1)
+            row = next(r for r in _dataset_rows(Path(dataset)) if r["sample_id"] == sid)
+            base = _peak_rss_kb()
+            t0 = time.perf_counter()
+            with media.decode_budget(sid):
+                views = media.row_inputs(row, NUM_FRAMES)
+            outcome = f"decoded {len(views)} views"
+        elif case == "8k-32":
+            media.sample_video(Path(arg), 32)
+        elif case == "8k-32-max768":
+            media.sample_video(Path(arg), 32, max_side=768)
+        elif case == "8k-8-unbounded":
+            media.sample_video(Path(arg), 8, max_bytes=1 << 62)
+        elif case == "png-load_image":
+            media.load_image(arg)
+        elif case == "png-pillow":
+            import warnings
+
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                PIL.Image.open(arg).convert("RGB")
+    except media.MediaError as exc:
+        outcome = "refused: " + str(exc).split(": ", 1)[-1][:70]
+    seconds = time.perf_counter() - t0
+    print(json.dumps({"base_kb": base, "peak_kb": _peak_rss_kb(), "outcome": outcome,
+                      "seconds": seconds}))  # fmt: skip
+
+
+def measure_bound(case: str, arg: str) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    proc = subprocess.run(
+        [sys.executable, __file__, "--bound-case", case, arg],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def report_bounds(work: Path, dataset: Path | None) -> None:
+    clip_8k, png = work / "clip_8k_48.mp4", work / "bomb_12000.png"
+    if not clip_8k.exists():
+        make_8k_clip(clip_8k)
+    if not png.exists():
+        make_bomb_png(png)
+    limit = media.max_decoded_bytes()
+    cases: list[tuple[str, str, str, int | None]] = []
+    if dataset is not None:
+        sid, nbytes, n = largest_sample(dataset)
+        print(f"\nlargest sample of {dataset} ({n} rows): {sid}, {nbytes / 2**20:.1f} MiB decoded")
+        cases.append((f"full build's largest sample {sid}", "row", f"{dataset}::{sid}", nbytes))
+    cases += [
+        ("8K x 48 frames, 32 kept", "8k-32", str(clip_8k), media.decoded_nbytes(7680, 4320, 32)),
+        (
+            "8K x 48 frames, 32 kept, max_side=768",
+            "8k-32-max768",
+            str(clip_8k),
+            media.decoded_nbytes(7680, 4320, 32, max_side=768),
+        ),
+        (
+            "8K x 48 frames, 8 kept, no bound (for scale)",
+            "8k-8-unbounded",
+            str(clip_8k),
+            media.decoded_nbytes(7680, 4320, 8),
+        ),
+        ("12000x12000 PNG, load_image", "png-load_image", str(png), 12000 * 12000 * 3),
+        ("12000x12000 PNG, plain Pillow (before)", "png-pillow", str(png), 12000 * 12000 * 3),
+    ]
+    rows = [(label, size, measure_bound(case, arg)) for label, case, arg, size in
+            tqdm(cases, desc="bounds", unit="case")]  # fmt: skip
+    print(
+        f"\n## Decoded-size bound (fresh process per case, VmHWM; limit {limit / 2**20:.0f} MiB, "
+        f"{media.MAX_PIXELS:,} pixels; 8K clip {clip_8k.stat().st_size / 1e6:.1f} MB, PNG "
+        f"{png.stat().st_size / 1e3:.0f} KB)\n"
+    )
+    print(
+        "| case | outcome | output MiB (bound) | baseline MB | peak MB | added MB | added / output | s |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for label, size, m in rows:
+        base, peak = m["base_kb"] / 1024, m["peak_kb"] / 1024
+        ratio = (peak - base) / (size / 2**20) if size else float("nan")
+        print(
+            f"| {label} | {m['outcome']} | {size / 2**20:.0f} | {base:.0f} | {peak:.0f} | "
+            f"{peak - base:.0f} | {ratio:.2f} | {m['seconds']:.2f} |"
+        )
+
+
 # --- report -------------------------------------------------------------------------------------
 
 
@@ -240,11 +407,26 @@ def main() -> int:
         default="both",
         help="PyAV decoder threading to time (default: both)",
     )
+    parser.add_argument("--bounds", action="store_true", help="also the decoded-size bound")
+    parser.add_argument("--bounds-only", action="store_true", help="only the decoded-size bound")
+    parser.add_argument(
+        "--dataset", type=Path, help="a full build, for its largest sample (with --bounds)"
+    )
     parser.add_argument("--memory-case", help=argparse.SUPPRESS)
-    parser.add_argument("clip", nargs="?", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--bound-case", help=argparse.SUPPRESS)
+    parser.add_argument("clip", nargs="?", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.memory_case:
-        _memory_child(args.memory_case, args.clip)
+        _memory_child(args.memory_case, Path(args.clip))
+        return 0
+    if args.bound_case:
+        _bound_child(args.bound_case, args.clip)
+        return 0
+    if args.bounds_only:
+        with tempfile.TemporaryDirectory(prefix="failbench-media-bounds-") as tmp:
+            work = args.workdir or Path(tmp)
+            work.mkdir(parents=True, exist_ok=True)
+            report_bounds(work, args.dataset)
         return 0
 
     with tempfile.TemporaryDirectory(prefix="failbench-media-bench-") as tmp:
@@ -347,6 +529,8 @@ def main() -> int:
                 f"{args.long_minutes}-minute clip is not run: it would hold "
                 f"{args.long_minutes * 60 * FPS * WIDTH * HEIGHT * 3 / 2**30:.1f} GiB of RGB frames."
             )
+        if args.bounds:
+            report_bounds(work, args.dataset)
     return 0
 
 
