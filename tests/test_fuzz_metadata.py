@@ -320,6 +320,13 @@ def _metadata_files(tree: Path) -> list[Path]:
     return sorted(p for p in tree.rglob("*") if p.suffix in METADATA_SUFFIXES and p.is_file())
 
 
+def _unexpected(where: Path, what: str, exc: Exception) -> str:
+    """One line for an exception that is not the package's own: file, case, type, raise site."""
+    frame = traceback.extract_tb(exc.__traceback__)[-1]
+    site = f"{Path(frame.filename).name}:{frame.lineno}"
+    return f"{where} {what}: {type(exc).__name__} at {site}: {str(exc)[:120]}"
+
+
 def fuzz_subset(mini_sources: Path, subset: str, work: Path) -> tuple[int, list[str]]:
     """Run the seeded mutations of ``subset``; return (mutations run, unexpected errors)."""
     rng = random.Random(f"{SEED}/{subset}")
@@ -347,12 +354,7 @@ def fuzz_subset(mini_sources: Path, subset: str, work: Path) -> tuple[int, list[
             except ALLOWED:
                 pass
             except Exception as exc:  # noqa: BLE001 - the point: nothing else may escape
-                frame = traceback.extract_tb(exc.__traceback__)[-1]
-                site = f"{Path(frame.filename).name}:{frame.lineno}"
-                problems.append(
-                    f"{target.relative_to(root)} {what}: {type(exc).__name__} at {site}: "
-                    f"{str(exc)[:120]}"
-                )
+                problems.append(_unexpected(target.relative_to(root), what, exc))
         shutil.rmtree(root)
     return ran, problems
 
@@ -426,12 +428,7 @@ def damage_subset(mini_sources: Path, subset: str, work: Path) -> tuple[int, lis
                 except Hung:
                     problems.append(f"{target.relative_to(root)} {what}: the build hung")
                 except Exception as exc:  # noqa: BLE001 - the point: nothing else may escape
-                    frame = traceback.extract_tb(exc.__traceback__)[-1]
-                    site = f"{Path(frame.filename).name}:{frame.lineno}"
-                    problems.append(
-                        f"{target.relative_to(root)} {what}: {type(exc).__name__} at {site}: "
-                        f"{str(exc)[:120]}"
-                    )
+                    problems.append(_unexpected(target.relative_to(root), what, exc))
                 finally:
                     signal.alarm(0)
                 shutil.rmtree(root)
