@@ -12,6 +12,10 @@ Reading side, for the runner:
   frames kept, so time is that of plain decoding and memory is that of the kept frames;
 * :func:`row_inputs` turns a dataset row into one :class:`ViewInput` per view (sampled frames,
   or start/end images via :func:`load_image`), with :func:`frame_budget` deciding the counts;
+* :func:`check_decoded_size`: every decode (a view's kept frames, an image) is sized from the
+  stream or image header before any pixel is decoded, and refused over :data:`MAX_PIXELS` per
+  picture or :func:`max_decoded_bytes` in all (``FAILBENCH_MAX_DECODED_MB``, 2048 MiB), with
+  :func:`decode_budget` for one sample's views together;
 * :func:`materialize_video` / :func:`video_path`: a real file for video-native backends;
 * :func:`crop`, :func:`mask_outside`, :func:`upscale_crop` and :func:`transform_view`: the
   localize-then-crop pipeline's renderings, applied to fixed cameras only.

@@ -285,3 +285,30 @@ def test_only_a_40_hex_commit_is_used_or_recorded(tmp_path, hub):
     hub.repo(pin.repo_id).answer_sha = "0" * 40  # the pinned commit answered as another
     proc = _fetch(hub, root, "ur5fail")
     assert proc.returncode == 1 and "with the commit '0000000000" in proc.stdout
+
+
+def test_the_check_never_touches_a_name_outside_the_repository(tmp_path):
+    """A Hub whose second listing names ``../victim.txt`` (or gives no size) is reported; the
+    file beside the repo's folder, listed with another size, is neither read nor deleted."""
+    from huggingface_hub.hf_api import RepoFile
+
+    from failbench_hf.sources.fetch import HubRepo, verify_download
+
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    local = tmp_path / "local"
+    local.mkdir()
+    (local / "a.json").write_text("{}")
+
+    class ListingOnly:  # the one call verify_download makes
+        def list_repo_tree(self, *args, **kwargs):
+            return [
+                RepoFile(path="../victim.txt", size=1, oid="0" * 40),
+                RepoFile(path="/etc/hostname", size=1, oid="0" * 40),
+                RepoFile(path="a.json", size=None, oid="0" * 40),
+            ]
+
+    problems = verify_download(ListingOnly(), HubRepo("x/y", "", ("*",)), "a" * 40, local)
+    assert victim.read_text() == "keep" and (local / "a.json").exists()
+    assert sum("outside the repository" in p for p in problems) == 2
+    assert any("a.json: the Hub lists no usable size" in p for p in problems)

@@ -40,7 +40,7 @@ import re
 import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Any, TextIO
 
 from tqdm.auto import tqdm
@@ -266,9 +266,19 @@ def verify_download(api: Any, repo: HubRepo, commit: str, local: Path) -> list[s
     wanted = filter_repo_objects(listed, allow_patterns=list(repo.allow_patterns))
     problems: list[str] = []
     for rel in sorted(wanted):
-        entry, path = listed[rel], local / rel
+        entry = listed[rel]
+        parts = PurePosixPath(rel).parts
+        if not parts or rel.startswith("/") or "\\" in rel or ".." in parts:
+            # Never stat, read or delete outside the repo's folder, whatever the listing says.
+            problems.append(f"{rel!r:.80}: the Hub lists a name outside the repository")
+            continue
+        path = local / rel
         lfs = entry.lfs
-        size = int(lfs.size if lfs is not None else entry.size)
+        try:
+            size = int(lfs.size if lfs is not None else entry.size)
+        except (TypeError, ValueError):
+            problems.append(f"{rel}: the Hub lists no usable size ({entry.size!r:.40})")
+            continue
         try:
             got = path.stat().st_size if path.is_file() and not path.is_symlink() else None
         except OSError:
