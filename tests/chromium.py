@@ -11,7 +11,11 @@ never collide), and driven over the DevTools protocol with the ``websockets`` cl
   horizontally scrollable or clipping box that itself fits is not counted: it scrolls inside it);
 * :meth:`Page.screenshot` returns a PNG and :func:`is_blank` checks it shows something.
 
-A missing Chromium is a failure with the install command, not a skip: ``.ci/run`` installs it.
+Without Chromium the browser tests skip, with the install command as the reason (the README's
+test command must pass on a machine that only followed the README); under
+``FAILBENCH_REQUIRE_BROWSER=1`` (set by ``.ci/run``, which installs it) a missing Chromium fails
+them instead, so CI never skips them. Mark a browser test ``@pytest.mark.browser``: tests/conftest.py
+skips it before its fixtures are built; :func:`chromium_binary` applies the same rule inside a test.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from __future__ import annotations
 import base64
 import io
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -28,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 import PIL.Image
+import pytest
 from websockets.sync.client import connect
 
 FLAGS = (
@@ -75,12 +81,27 @@ _OVERFLOW_JS = r"""
 """
 
 
+MISSING = "chromium is not installed: apt-get install -y chromium (.ci/run installs it)"
+
+
+def find_chromium() -> str | None:
+    """Chromium's path, or None."""
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+def browser_required() -> bool:
+    """Whether a missing Chromium fails the browser tests (``FAILBENCH_REQUIRE_BROWSER=1``)."""
+    return os.environ.get("FAILBENCH_REQUIRE_BROWSER") == "1"
+
+
 def chromium_binary() -> str:
-    found = shutil.which("chromium") or shutil.which("chromium-browser")
+    """Chromium's path; skips the calling test when it is missing, fails under
+    ``FAILBENCH_REQUIRE_BROWSER=1``."""
+    found = find_chromium()
     if not found:
-        raise AssertionError(
-            "chromium is not installed: apt-get install -y chromium (.ci/run installs it)"
-        )
+        if browser_required():
+            raise AssertionError(f"{MISSING}; FAILBENCH_REQUIRE_BROWSER=1 makes this a failure")
+        pytest.skip(MISSING)
     return found
 
 

@@ -354,6 +354,7 @@ def test_a_localized_run_shows_the_frames_it_saw_with_its_box(mini, runs, site):
     )
 
 
+@pytest.mark.browser
 def test_text_from_the_data_is_escaped(tmp_path):
     import datasets
     from rowfactory import make_row
@@ -407,6 +408,7 @@ def test_text_from_the_data_is_escaped(tmp_path):
         tab.close()
 
 
+@pytest.mark.browser
 def test_pages_render_in_chromium(mini, runs, site, tmp_path):
     _, rows = mini
     _, answers, localized, *_ = runs

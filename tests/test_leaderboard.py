@@ -278,13 +278,15 @@ def test_push_submission_refuses_an_invalid_submission(subs, tmp_path, capsys):
     assert "nothing uploaded" in capsys.readouterr().err and not (tmp_path / "dry").exists()
 
 
+@pytest.mark.browser
 def test_the_page_sorts_in_a_real_browser_without_console_errors(subs, tmp_path):
     """Headless Chromium (Debian's package) loads the page with a sort in its address: the rows
     come back in that order, and the console reports nothing."""
     import subprocess
 
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    assert chromium, "this test needs Debian's chromium package (apt-get install chromium)"
+    from chromium import chromium_binary
+
+    chromium = chromium_binary()
     out = tmp_path / "board"
     args = ["leaderboard", str(subs[0] / "subs"), "--out", str(out), "--bootstrap", "50",
             "--no-progress"]  # fmt: skip

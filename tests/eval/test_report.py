@@ -12,6 +12,8 @@ import re
 import xml.dom.minidom
 from pathlib import Path
 
+import pytest
+
 from failbench_hf.analysis import agreement, error_sets, iou, pair
 from failbench_hf.cli import main
 from failbench_hf.eval.predictions import PredictionRecord
@@ -337,6 +339,7 @@ def test_odd_latency_and_extra_do_not_crash_the_report(tiny_dataset, tmp_path, c
     assert "<td>2.00</td>" in summary
 
 
+@pytest.mark.browser
 def test_report_renders_in_chromium(tiny_dataset, tmp_path):
     from chromium import Chromium, is_blank, local_only
 
