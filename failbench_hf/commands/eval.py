@@ -10,7 +10,9 @@ sample is pending.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 
 HELP = "evaluate a detector on a task (resumable; writes predictions, results and a table)"
 
@@ -100,6 +102,13 @@ def run(args: argparse.Namespace) -> int:
     from ..eval.tasks import TaskConfigError, parse_model_args
     from ..media import MediaError
 
+    # Started with SIGINT ignored (a background job of a non-interactive shell, `nohup cmd &`,
+    # CI), Ctrl-C / `kill -INT` would do nothing and the run could only be killed, without its
+    # resume message. Restore Python's handler for this run, and put the inherited one back.
+    inherited = signal.getsignal(signal.SIGINT)
+    restore = inherited is signal.SIG_IGN and threading.current_thread() is threading.main_thread()
+    if restore:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         summary = run_eval(
             RunOptions(
@@ -133,6 +142,9 @@ def run(args: argparse.Namespace) -> int:
         # Messages may quote a base_url; its credentials are masked here too.
         print(f"failbench eval: {redact(str(exc), [])}", file=sys.stderr)
         return 2
+    finally:
+        if restore:
+            signal.signal(signal.SIGINT, inherited)
     print(
         f"{summary.out}: {summary.n_done_before + summary.n_new} of {summary.n_selected} samples"
         f" done ({summary.n_new} new this run)"
