@@ -96,7 +96,12 @@ def test_default_mini_dataset_holds_all_14_subsets(tmp_path):
 def test_cli_fixtures_then_whole_pool_build(tmp_path, capsys):
     name = READY[0]
     root = tmp_path / "src"
-    assert cli_main(["fixtures", "--out", str(root), "--subsets", name, "--no-progress"]) == 0
+    assert (
+        cli_main(
+            ["fixtures", "--out", str(root), "--scale", "mini", "--subsets", name, "--no-progress"]
+        )
+        == 0
+    )
     assert (root / name).is_dir() and any((root / name).iterdir())
     out = tmp_path / "ds"
     code = cli_main(
@@ -116,7 +121,9 @@ def test_cli_fixtures_refuses_a_non_empty_source_folder(tmp_path, capsys):
     root = tmp_path / "src"
     (root / name).mkdir(parents=True)
     (root / name / "release_file.json").write_text("{}")
-    code = cli_main(["fixtures", "--out", str(root), "--subsets", name, "--no-progress"])
+    code = cli_main(
+        ["fixtures", "--out", str(root), "--scale", "mini", "--subsets", name, "--no-progress"]
+    )
     assert code == 1
     assert f"{root / name}: not empty" in capsys.readouterr().err
     assert [p.name for p in (root / name).iterdir()] == ["release_file.json"]
@@ -125,7 +132,9 @@ def test_cli_fixtures_refuses_a_non_empty_source_folder(tmp_path, capsys):
 def test_cli_sampled_build_on_mini_tree_reports_shortfall(tmp_path, capsys):
     name = READY[0]
     root = tmp_path / "src"
-    cli_main(["fixtures", "--out", str(root), "--subsets", name, "--no-progress"])
+    cli_main(
+        ["fixtures", "--out", str(root), "--scale", "mini", "--subsets", name, "--no-progress"]
+    )
     code = cli_main(
         ["build", "--sources-root", str(root), "--out", str(tmp_path / "ds"), "--subsets", name,
          "--no-progress"]
@@ -133,6 +142,8 @@ def test_cli_sampled_build_on_mini_tree_reports_shortfall(tmp_path, capsys):
     assert code == 1
     err = capsys.readouterr().err
     assert name in err and ("short by" in err or "wanted" in err)
+    # ... and names the two ways out (issue 16: the defaults used to end here, unexplained).
+    assert "--whole-pool" in err and "failbench fixtures --scale full" in err
     assert not (tmp_path / "ds").exists()
 
 

@@ -14,6 +14,15 @@ import sys
 
 HELP = "build the FailBench dataset (parquet + card + manifest) from source release trees"
 
+# After a shortfall: the pools are smaller than the paper's sampling needs. The usual cause offline
+# is a `--scale mini` fixture tree; on real releases, a partial download.
+SHORT_POOL_HINT = (
+    "failbench build: these pools are too small for the paper's sampling. A small tree (e.g."
+    " `failbench fixtures --scale mini`) builds with --whole-pool (every candidate, no registry"
+    " count check); `failbench fixtures --scale full` (its default) writes trees for the 2,197-row"
+    " build; for real releases, `failbench sources check --sources-root ROOT` says what is missing"
+)
+
 
 def _default_workers() -> int:
     return max(1, min(2, os.cpu_count() or 1))
@@ -100,6 +109,9 @@ def run(args: argparse.Namespace) -> int:
         )
     except expected as exc:
         print(f"failbench build: error: {exc}", file=sys.stderr)
+        # The builder reports a shortfall as a BuildError with the pool's size, raised from it.
+        if isinstance(exc, ShortfallError) or isinstance(exc.__cause__, ShortfallError):
+            print(SHORT_POOL_HINT, file=sys.stderr)
         return 1
     print_summary(result.plan)
     print(
