@@ -202,96 +202,58 @@ def main() -> None:
     mini = ensure_mini_dataset(cache / "mini-build")
     model = build_qwen2_5_vl(tmp / "tiny-qwen2_5_vl").path
 
+    # fmt: off
     rows = [
         Row(
             "failbench eval (transformers)",
-            [
-                sys.executable,
-                "-m",
-                "failbench_hf.cli",
-                "eval",
-                "--task",
-                "failbench",
-                "--detector",
-                "qwen2.5-vl-7b-instruct",
-                "--model-args",
-                f"backend=transformers,model={model},batch_size=1,"
-                f"generation.max_new_tokens={TOKENS}",
-                "--dataset",
-                str(mini),
-                "--out",
-                str(tmp / "out-failbench"),
-                "--no-progress",
-            ],
+            [sys.executable, "-m", "failbench_hf.cli", "eval", "--task", "failbench",
+             "--detector", "qwen2.5-vl-7b-instruct", "--model-args",
+             f"backend=transformers,model={model},batch_size=1,"
+             f"generation.max_new_tokens={TOKENS}",
+             "--dataset", str(mini), "--out", str(tmp / "out-failbench"), "--no-progress"],
             tmp / "out-failbench",
-        )  # fmt: skip
+        )
     ]
+    # fmt: on
     lmms = _installed("lmms_eval", "lmms-eval")
     if lmms is None:
         print("skipped: lmms-eval is not installed (pip install 'lmms-eval[video-legacy]==0.7.3')")
     else:
         tasks = include_dir(ROOT / "tasks" / "lmms_eval", tmp / "tasks-lmms", mini)
+        # fmt: off
         rows.append(
             Row(
                 "lmms-eval qwen2_5_vl, failbench_frames",
-                [
-                    str(lmms),
-                    "--model",
-                    "qwen2_5_vl",
-                    "--model_args",
-                    f"pretrained={model},max_num_frames={FRAMES},device_map=cpu,"
-                    f"min_pixels={_QWEN_IMAGE_PIXELS},max_pixels={_QWEN_IMAGE_PIXELS}",
-                    "--device",
-                    "cpu",
-                    "--tasks",
-                    "failbench_frames",
-                    "--include_path",
-                    str(tasks),
-                    "--batch_size",
-                    "1",
-                    "--gen_kwargs",
-                    f"max_new_tokens={TOKENS}",
-                    "--log_samples",
-                    "--output_path",
-                    str(tmp / "out-lmms"),
-                ],
+                [str(lmms), "--model", "qwen2_5_vl", "--model_args",
+                 f"pretrained={model},max_num_frames={FRAMES},device_map=cpu,"
+                 f"min_pixels={_QWEN_IMAGE_PIXELS},max_pixels={_QWEN_IMAGE_PIXELS}",
+                 "--device", "cpu", "--tasks", "failbench_frames", "--include_path", str(tasks),
+                 "--batch_size", "1", "--gen_kwargs", f"max_new_tokens={TOKENS}",
+                 "--log_samples", "--output_path", str(tmp / "out-lmms")],
                 tmp / "out-lmms",
-            )  # fmt: skip
+            )
         )
+        # fmt: on
     lm = _installed("lm_eval", "lm-eval")
     if lm is None:
         print("skipped: lm-eval is not installed (pip install lm-eval==0.4.13)")
     else:
         tasks = include_dir(ROOT / "tasks" / "lm_eval", tmp / "tasks-lm", mini)
         for batch in [1, *([args.lm_eval_batch] if args.lm_eval_batch else [])]:
+            # fmt: off
             rows.append(
                 Row(
                     f"lm-eval hf-multimodal, README, batch {batch}",
-                    [
-                        str(lm),
-                        "run",
-                        "--model",
-                        "hf-multimodal",
-                        "--model_args",
-                        f"pretrained={model},max_images=96",
-                        "--tasks",
-                        "failbench",
-                        "--include_path",
-                        str(tasks),
-                        "--batch_size",
-                        str(batch),
-                        "--apply_chat_template",
-                        "--gen_kwargs",
-                        f"max_gen_toks={TOKENS}",
-                        "--device",
-                        "cpu",
-                        "--log_samples",
-                        "--output_path",
-                        str(tmp / f"out-lm-b{batch}"),
-                    ],
+                    [str(lm), "run", "--model", "hf-multimodal", "--model_args",
+                     f"pretrained={model},max_images=96", "--tasks", "failbench",
+                     "--include_path", str(tasks), "--batch_size", str(batch),
+                     "--apply_chat_template", "--gen_kwargs", f"max_gen_toks={TOKENS}",
+                     "--device", "cpu", "--log_samples",
+                     "--output_path", str(tmp / f"out-lm-b{batch}")],
                     tmp / f"out-lm-b{batch}",
-                )  # fmt: skip
+                )
             )
+            # fmt: on
 
     # Untimed: fills the media cache and the OS file cache, so every timed run starts warm.
     for i, row in enumerate(rows):
