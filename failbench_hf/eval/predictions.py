@@ -30,7 +30,8 @@ class PredictionsFormatError(ValueError):
 
 @dataclass
 class PredictionRecord:
-    """One finished sample. ``prediction`` is 0 failure, 1 success, -1 invalid (unparseable)."""
+    """One finished sample. ``prediction`` is 0 failure, 1 success, -1 invalid (unparseable);
+    ``label`` 0 or 1, or -1 for a judged episode whose data gives no label."""
 
     sample_id: str
     subset: str
@@ -54,8 +55,12 @@ class PredictionRecord:
             raise PredictionsFormatError(f"{where}: missing field(s) {missing}")
         if not isinstance(data["sample_id"], str) or not data["sample_id"]:
             raise PredictionsFormatError(f"{where}: sample_id must be a non-empty string")
-        if data["label"] not in (0, 1) or isinstance(data["label"], bool):
-            raise PredictionsFormatError(f"{where}: label must be 0 or 1, got {data['label']!r}")
+        # -1: an episode with no label (``failbench judge`` on the user's own data); a FailBench
+        # run's records are checked against the dataset's 0/1 labels before any use.
+        if data["label"] not in (-1, 0, 1) or isinstance(data["label"], bool):
+            raise PredictionsFormatError(
+                f"{where}: label must be 0, 1 or -1 (no label), got {data['label']!r}"
+            )
         if data["prediction"] not in (-1, 0, 1) or isinstance(data["prediction"], bool):
             raise PredictionsFormatError(
                 f"{where}: prediction must be 0, 1 or -1 (invalid), got {data['prediction']!r}"

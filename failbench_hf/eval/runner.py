@@ -892,6 +892,10 @@ class RunOptions:
     progress: bool = True
     print_table: bool = True
     backend_factory: Callable[[DetectorConfig, int | None], Backend] | None = None
+    #: Replaces FailBench's score at the end of the run (``failbench judge``: episodes in no
+    #: FailBench subset, maybe unlabelled): called with the run folder, every record and the
+    #: dataset, under the run lock; returns the text to print.
+    finish: Callable[[Path, list[PredictionRecord], DatasetHandle], str] | None = None
 
 
 def make_backend(detector: DetectorConfig, concurrency: int | None = None) -> Backend:
@@ -1160,7 +1164,11 @@ def run_eval(opts: RunOptions) -> RunSummary:
                 )
                 store.close()
                 records = read_predictions(out / PREDICTIONS_FILE)
-                if records:
+                if records and opts.finish is not None:
+                    text = opts.finish(out, records, data)
+                    if opts.print_table:
+                        print(text)
+                elif records:
                     summary.results = score_records(records, task.metric.get("invalid", "wrong"))
                     title = f"{detector.name} on {task.name} ({out})"
                     # The same coverage rule as `failbench score`: a run short of its task's

@@ -1,0 +1,232 @@
+"""``failbench judge``: a FailBench-tested detector run on the user's own robot episodes.
+
+The user's episodes (a LeRobot dataset, a Hub id of one, or a table of videos) are written as a
+dataset folder in FailBench's row schema (:mod:`.inputs`), and run through the runner of
+``failbench eval`` (:func:`failbench_hf.eval.runner.run_eval`) under the task's exact protocol:
+its frames per view, the detector's own prompt, decoding and parser, its transforms. The runner
+gives the rest unchanged: resume, the run lock, failed requests never recorded as answers,
+``--concurrency``, ``--shard`` and accelerate ranks. The only difference from an eval is the
+end: instead of FailBench's score (the episodes are in no FailBench subset, and may have no
+label) the runner hands its records to :func:`.summary.summarize`, which writes the episode
+table and the per-policy and per-task success rates, corrected for the detector's error
+measured on FailBench (:mod:`.correction`).
+
+From Python::
+
+    from failbench_hf.judge import JudgeOptions, judge
+    result = judge(JudgeOptions(inputs=["path/to/lerobot_dataset"], detector="gpt-4o",
+                                out="runs/judged", calibrate_on="runs/gpt-4o-failbench",
+                                subsets=["phail", "roboarena"]))
+    result.summary["by_policy"]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .correction import DEFAULT_BOOTSTRAP, Calibration, CalibrationError, calibration_from_run
+from .inputs import USER_SUBSET, Episode, JudgeInputError, is_user_dataset, parse_camera_map
+from .summary import SUMMARY_FILE, summarize
+
+__all__ = [
+    "USER_SUBSET",
+    "CalibrationError",
+    "JudgeInputError",
+    "JudgeOptions",
+    "JudgeResult",
+    "judge",
+    "judged_task",
+    "read_episodes",
+]
+
+
+@dataclass
+class JudgeOptions:
+    """One ``failbench judge`` invocation (the CLI's options, by the same names)."""
+
+    inputs: Sequence[str]
+    detector: Any
+    out: str | Path
+    task: Any = "failbench"
+    model_args: dict[str, Any] = field(default_factory=dict)
+    cameras: Sequence[str] = ()
+    policy: str | None = None
+    policy_column: str | None = None
+    label_column: str | None = None
+    revision: str | None = None
+    calibrate_on: str | None = None
+    subsets: Sequence[str] | None = None
+    bootstrap: int = DEFAULT_BOOTSTRAP
+    limit: int | None = None
+    shard: tuple[int, int] | None = None
+    concurrency: int | None = None
+    prefetch_depth: int | None = None
+    prefetch_workers: int = 2
+    prefetch_mb: float | None = 1024
+    progress: bool = True
+    print_table: bool = True
+    backend_factory: Callable[..., Any] | None = None
+
+
+@dataclass
+class JudgeResult:
+    run: Any  # the runner's RunSummary
+    calibration: Calibration | None
+    dataset: Path
+    text: str = ""
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        path = Path(self.run.out) / SUMMARY_FILE
+        return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+
+
+def judged_task(task: Any) -> Any:
+    """The task's protocol on the user subset: the same TaskConfig with ``subsets`` replaced in
+    memory (its YAML, which is what ``config.json`` records and a rerun is compared on, is the
+    task's own)."""
+    return dataclasses.replace(task, subsets=[USER_SUBSET])
+
+
+def read_episodes(
+    inputs: Sequence[str],
+    *,
+    policy: str | None = None,
+    policy_column: str | None = None,
+    label_column: str | None = None,
+    revision: str | None = None,
+) -> list[Episode]:
+    """Every episode of ``inputs``: LeRobot dataset folders, Hub ids of LeRobot datasets, or
+    tables (.csv, .jsonl, .parquet) of episodes."""
+    from .inputs import read_table_episodes
+    from .lerobot import is_lerobot_folder, read_lerobot, resolve_hub
+
+    if not inputs:
+        raise JudgeInputError("give at least one LeRobot dataset (folder or Hub id) or table")
+    episodes: list[Episode] = []
+    for spec in inputs:
+        path = Path(spec).expanduser()
+        if path.is_dir():
+            if not is_lerobot_folder(path):
+                raise JudgeInputError(
+                    f"{path}: not a LeRobot dataset (no meta/info.json); give a LeRobot folder,"
+                    " a Hub id or a .csv/.jsonl/.parquet table of episodes"
+                )
+            got = read_lerobot(
+                path, policy=policy, policy_column=policy_column, label_column=label_column
+            )
+        elif path.is_file():
+            got = read_table_episodes(
+                path,
+                policy_column=policy_column or "policy",
+                label_column=label_column or "label",
+            )
+            if policy:
+                for e in got:
+                    e.policy = e.policy or policy
+        else:
+            folder, source = resolve_hub(spec, revision)
+            got = read_lerobot(
+                folder,
+                source=source,
+                policy=policy or spec.rsplit("/", 1)[-1],
+                policy_column=policy_column,
+                label_column=label_column,
+            )
+        episodes += got
+    return episodes
+
+
+def judge(opts: JudgeOptions) -> JudgeResult:
+    """Judge the episodes of ``opts.inputs`` with ``opts.detector`` into ``opts.out``.
+
+    Everything that can refuse the run is settled before a request: the task, the calibration
+    run and subsets, every episode's cameras and videos; the runner then checks the run folder
+    (its lock, config and saved records) before it writes.
+    """
+    from tqdm.auto import tqdm
+
+    from ..build.mini import cache_root
+    from ..eval.runner import RunOptions, in_shard, run_eval, shard_from_env
+    from ..eval.tasks import TaskConfig, load_task
+    from .inputs import folder_key, write_dataset
+
+    task = opts.task if isinstance(opts.task, TaskConfig) else load_task(opts.task)
+    calibration = None
+    if opts.calibrate_on:
+        calibration = calibration_from_run(opts.calibrate_on, opts.subsets)
+    elif opts.subsets:
+        raise CalibrationError("--subsets names the calibration subsets: give --calibrate-on RUN")
+    cameras = parse_camera_map(opts.cameras)
+    episodes = read_episodes(
+        opts.inputs,
+        policy=opts.policy,
+        policy_column=opts.policy_column,
+        label_column=opts.label_column,
+        revision=opts.revision,
+    )
+    from .inputs import check_unique
+
+    check_unique(episodes)
+    # Each shard (or rank) prepares its own episodes only; the runner selects the same ones.
+    shard = opts.shard or shard_from_env()
+    mine = [e for e in episodes if in_shard(e.episode_id, shard)]
+    if not mine:
+        raise JudgeInputError(f"shard {shard}: none of the {len(episodes)} episodes falls in it")
+
+    def bar(items):
+        return tqdm(items, unit="episode", desc="prepare episodes", disable=not opts.progress)
+
+    whole = folder_key(episodes, cameras, task.split)
+    folder = write_dataset(mine, cameras, task.split, cache_root() / "judge", bar, whole)
+    title = f"failbench judge: {len(episodes)} episode(s) of {', '.join(map(str, opts.inputs))}"
+    texts: list[str] = []
+
+    def finish(out: Path, records: list, data: Any) -> str:
+        text = summarize(
+            out,
+            records,
+            data,
+            calibration,
+            bootstrap=opts.bootstrap,
+            title=f"{title}\nrun: {out}",
+        )
+        texts.append(text)
+        return text
+
+    summary = run_eval(
+        RunOptions(
+            task=judged_task(task),
+            detector=opts.detector,
+            out=Path(opts.out),
+            model_args=dict(opts.model_args),
+            dataset=str(folder),
+            limit=opts.limit,
+            shard=opts.shard,
+            concurrency=opts.concurrency,
+            prefetch_depth=opts.prefetch_depth,
+            prefetch_workers=opts.prefetch_workers,
+            prefetch_mb=opts.prefetch_mb,
+            progress=opts.progress,
+            print_table=opts.print_table,
+            backend_factory=opts.backend_factory,
+            finish=finish,
+        )
+    )
+    return JudgeResult(summary, calibration, folder, texts[-1] if texts else "")
+
+
+def is_judged_run(config: dict[str, Any] | None) -> bool:
+    """Whether a run config is a judged run's (its dataset is a folder of user episodes)."""
+    location = ((config or {}).get("dataset") or {}).get("location")
+    return bool(location) and is_user_dataset(location)
+
+
+def note(message: str) -> None:
+    print(f"note: {message}", file=sys.stderr)
