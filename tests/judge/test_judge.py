@@ -1,0 +1,214 @@
+"""``failbench judge`` end to end: LeRobot input written by lerobot itself, tables, resume, a
+killed run, bad input named by episode, shards and merge."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from failbench_hf.cli import main
+from failbench_hf.eval.predictions import read_predictions
+from failbench_hf.judge import JudgeInputError, JudgeOptions, judge
+from failbench_hf.media import sample_frames
+
+from .conftest import write_table
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _lerobot_dataset() -> Path:
+    where = os.environ.get("FAILBENCH_LEROBOT_DATASET")
+    if where and (Path(where) / "expected.json").is_file():
+        return Path(where)
+    why = (
+        "no LeRobot dataset written by lerobot: run `bash .ci/lerobot.sh DIR` and set"
+        " FAILBENCH_LEROBOT_DATASET=DIR"
+    )
+    if os.environ.get("FAILBENCH_REQUIRE_LEROBOT") == "1":
+        pytest.fail(why)
+    pytest.skip(why)
+
+
+def test_lerobot_dataset_written_by_lerobot(judge_env):
+    ds = _lerobot_dataset()
+    expected = json.loads((ds / "expected.json").read_text())
+    out = judge_env / "run"
+    result = judge(
+        JudgeOptions(
+            inputs=[str(ds / "policy_a"), str(ds / "policy_b")],
+            detector="always-success",
+            out=out,
+            label_column="next.success",
+            progress=False,
+            print_table=False,
+            bootstrap=200,
+        )
+    )
+    assert result.run.exit_code == 0
+    records = {r.sample_id: r for r in read_predictions(out)}
+    assert set(records) == set(expected)  # keyed by the user's episode ids
+    assert {sid: r.label for sid, r in records.items()} == {
+        sid: e["label"] for sid, e in expected.items()
+    }
+    rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    assert {r["episode_id"]: r["policy"] for r in rows} == {
+        sid: e["policy"] for sid, e in expected.items()
+    }
+    summary = result.summary
+    assert summary["by_policy"]["policy_a"]["n"] == 3
+    assert summary["label_agreement"]["policy_a"]["true_success_rate"] == pytest.approx(2 / 3)
+    # The clips are the right episodes: the wrist camera's red level is 30 * episode, the front
+    # camera's grey level ramps 40 + 20 * frame over the episode's 6 frames.
+    import datasets
+
+    rows = datasets.load_dataset(str(result.dataset), split="test")
+    for row in rows:
+        ep = int(row["sample_id"].rsplit("_", 1)[1])
+        assert [v["role"] for v in row["views"]] == ["fixed", "wrist"]
+        front = sample_frames(row["videos"][0]["bytes"], 6)
+        wrist = sample_frames(row["videos"][1]["bytes"], 6)
+        assert len(front) == 6
+        assert np.allclose(front.mean(axis=(1, 2, 3)), 40 + 20 * np.arange(6), atol=6)
+        assert abs(wrist[..., 0].mean() - 30 * ep) < 6
+
+
+def _opts(table: Path, out: Path, **kw) -> JudgeOptions:
+    return JudgeOptions(
+        inputs=[str(table)],
+        detector=kw.pop("detector", "random"),
+        out=out,
+        progress=False,
+        print_table=False,
+        bootstrap=100,
+        **kw,
+    )
+
+
+def test_table_input_resume_and_calibration(judge_env, capsys):
+    table = write_table(judge_env / "data", 6)
+    out = judge_env / "run"
+    log = judge_env / "requested.txt"
+    first = judge(_opts(table, out, limit=3, model_args={"log_requests": str(log)}))
+    assert first.run.n_new == 3 and first.run.exit_code == 0
+    again = judge(_opts(table, out, model_args={"log_requests": str(log)}))
+    assert (again.run.n_done_before, again.run.n_new) == (3, 3)
+    asked = log.read_text().split()
+    assert len(asked) == 6 == len(set(asked))  # nothing asked twice
+    ids = [r["episode_id"] for r in map(json.loads, (out / "episodes.jsonl").open())]
+    assert ids == [f"ep{i:03d}" for i in range(6)]
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(out / "episodes.parquet").num_rows == 6
+    # A calibration from a real FailBench run of the same detector: the summary is redone
+    # without asking anything again.
+    cal = judge_env / "cal"
+    assert main(["eval", "--task", "failbench", "--detector", "random", "--dataset", "mini",
+                 "--out", str(cal), "--no-progress"]) == 0  # fmt: skip
+    capsys.readouterr()
+    third = judge(
+        _opts(table, out, calibrate_on=str(cal), subsets=["phail", "roboarena"],
+              model_args={"log_requests": str(log)})
+    )  # fmt: skip
+    assert third.run.n_new == 0 and len(log.read_text().split()) == 6
+    s = third.summary
+    assert s["calibration"]["subsets"] == ["roboarena", "phail"]
+    assert "corrected" in s["by_policy"]["A"]
+    assert [r["policy"] for r in s["ranking"]] and s["label_agreement"]["all"]["n"] == 6
+
+
+def test_missing_video_names_the_episode_and_keeps_the_run(judge_env):
+    table = write_table(judge_env / "data", 4)
+    out = judge_env / "run"
+    judge(_opts(table, out))
+    before = (out / "predictions.jsonl").read_bytes()
+    (judge_env / "data" / "videos" / "2_wrist.mp4").unlink()
+    (judge_env / "cache").rename(judge_env / "old-cache")  # the input is read again
+    with pytest.raises(JudgeInputError, match=r"episode 'ep002'.*2_wrist\.mp4 does not exist"):
+        judge(_opts(table, out))
+    assert (out / "predictions.jsonl").read_bytes() == before
+
+
+def test_camera_matching_no_view_names_the_episode(judge_env, capsys):
+    table = write_table(judge_env / "data", 2)
+    code = main(["judge", str(table), "--detector", "random", "--out", str(judge_env / "run"),
+                 "--camera", "front=fixed", "--no-progress"])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 2
+    assert "episode 'ep000'" in err and "['wrist'] match no view" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not (judge_env / "run").exists()
+    # Mapped (or skipped), it runs; the view names are the user's cameras.
+    assert main(["judge", str(table), "--detector", "random", "--out", str(judge_env / "run"),
+                 "--camera", "front=fixed", "--camera", "wrist=skip", "--no-progress"]) == 0  # fmt: skip
+
+
+def test_episode_with_no_frames(judge_env):
+    table = write_table(judge_env / "data", 2)
+    (judge_env / "data" / "videos" / "1_front.mp4").write_bytes(b"")
+    with pytest.raises(JudgeInputError, match=r"episode 'ep001'"):
+        judge(_opts(table, judge_env / "run"))
+
+
+def test_shards_and_merge(judge_env, capsys):
+    table = write_table(judge_env / "data", 8)
+    for i in range(2):
+        judge(_opts(table, judge_env / f"shard{i}", shard=(i, 2), detector="always-success"))
+    shard_ids = [{r.sample_id for r in read_predictions(judge_env / f"shard{i}")} for i in (0, 1)]
+    assert not shard_ids[0] & shard_ids[1] and len(shard_ids[0] | shard_ids[1]) == 8
+    merged = judge_env / "merged"
+    code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard1"),
+                 "--out", str(merged), "--detector", "always-success"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert len(read_predictions(merged)) == 8
+    summary = json.loads((merged / "judge.json").read_text())
+    assert summary["overall"]["observed"]["estimate"] == 1.0 and summary["n_episodes"] == 8
+    # The same shard twice is refused.
+    code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard0"),
+                 "--out", str(judge_env / "m2"), "--detector", "x"])  # fmt: skip
+    assert code == 2 and "both shard 0/2" in capsys.readouterr().err
+
+
+def _cmd(table: Path, out: Path, log: Path) -> list[str]:
+    return [
+        sys.executable, "-m", "failbench_hf.cli", "judge", str(table),
+        "--detector", "always-failure", "--model-args", f"delay_s=0.25,log_requests={log}",
+        "--out", str(out), "--no-progress",
+    ]  # fmt: skip
+
+
+def test_sigkill_mid_judge_then_resume(judge_env):
+    table = write_table(judge_env / "data", 12)
+    out, log = judge_env / "run", judge_env / "requested.txt"
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen(
+        _cmd(table, out, log), env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE
+    )
+    preds = out / "predictions.jsonl"
+    deadline = time.monotonic() + 240
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            if preds.exists() and preds.read_bytes().count(b"\n") >= 3:
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, f"finished before the kill: {proc.communicate()}"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=30)
+    done = {r.sample_id for r in read_predictions(out)}
+    assert 3 <= len(done) < 12
+    n_logged = len(log.read_text().split())
+    rerun = subprocess.run(_cmd(table, out, log), env=env, capture_output=True, text=True)
+    assert rerun.returncode == 0, rerun.stderr
+    asked_again = log.read_text().split()[n_logged:]
+    assert not set(asked_again) & done and len(asked_again) == len(set(asked_again))
+    assert len(read_predictions(out)) == 12
+    assert "12 of 12 episodes judged" in rerun.stdout
+    assert "by policy:" in rerun.stdout
