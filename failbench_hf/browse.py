@@ -94,10 +94,17 @@ class BrowseRun:
 
 def outcome(prediction: int | None, label: int) -> str | None:
     """The run's result on one sample: "right", "wrong" (an invalid answer is wrong), or None
-    when the run did not answer it."""
+    when the run did not answer it; "unlabelled" for a judged episode with no label."""
     if prediction is None:
         return None
+    if label not in (0, 1):
+        return "unlabelled"
     return "right" if prediction == label else "wrong"
+
+
+def label_name(label: int) -> str:
+    """failure / success, or "unlabelled" (-1: a judged episode whose data has no label)."""
+    return LABEL_NAMES[label] if label in (0, 1) else "unlabelled"
 
 
 # --- filters -----------------------------------------------------------------------------------
@@ -120,13 +127,20 @@ def parse_filter(text: str) -> Filter:
         if value not in SUBSETS:
             raise BrowseError(f"--filter {text}: unknown subset; choose from {', '.join(SUBSETS)}")
         return Filter("subset", value)
+    if sep and key == "verdict":
+        # The episodes a run called failures (or successes): what a judged run is read for.
+        verdicts = {LABEL_NAMES[0]: 0, LABEL_NAMES[1]: 1, "invalid": -1}
+        if value not in verdicts:
+            raise BrowseError(f"--filter {text}: verdict is failure, success or invalid")
+        return Filter("verdict", verdicts[value])
     if sep and key == "label":
         names = {"0": 0, "1": 1, LABEL_NAMES[0]: 0, LABEL_NAMES[1]: 1}
         if value not in names:
             raise BrowseError(f"--filter {text}: label is failure, success, 0 or 1")
         return Filter("label", names[value])
     raise BrowseError(
-        f"--filter {text!r}: expected all-wrong, any-wrong, disagree, subset=S or label=L"
+        f"--filter {text!r}: expected all-wrong, any-wrong, disagree, subset=S, label=L or"
+        " verdict=V"
     )
 
 
@@ -136,6 +150,8 @@ def _keeps(f: Filter, sid: str, subset: str, label: int, runs: Sequence[BrowseRu
     if f.kind == "label":
         return label == f.value
     answers = [r.answers[sid] for r in runs if sid in r.answers]
+    if f.kind == "verdict":
+        return f.value in answers
     if f.kind == "disagree":
         # The runs that answered do not all give the same answer (invalid is an answer of its own).
         return len(set(answers)) > 1
@@ -580,7 +596,7 @@ def _index_row(
         "order": str(order),
         "sid": sid,
         "subset": subset,
-        "label": LABEL_NAMES[label],
+        "label": label_name(label),
     }
     cells = []
     answers = []
@@ -610,7 +626,7 @@ def _index_row(
     return (
         f"<tr {data}><td>{order + 1}</td><td>{img}</td>"
         f'<td class="id"><a href="{_esc(page)}">{_esc(sid)}</a></td>'
-        f"<td class='nw'>{_esc(subset)}</td><td class='nw'>{LABEL_NAMES[label]}</td>"
+        f"<td class='nw'>{_esc(subset)}</td><td class='nw'>{label_name(label)}</td>"
         f"<td class='instruction'>{_esc(short)}</td>"
         f"{''.join(cells)}</tr>\n"
     )
@@ -779,7 +795,7 @@ def _sample_page(
         "<div class='wrap'><table>",
         f"<tr><th>subset</th><td>{_esc(row['subset'])}</td></tr>",
         f"<tr><th>instruction</th><td class='instruction'>{_esc(row['instruction'])}</td></tr>",
-        f"<tr><th>label</th><td>{LABEL_NAMES[label]}</td></tr>",
+        f"<tr><th>label</th><td>{label_name(label)}</td></tr>",
         f"<tr><th>raw label (source)</th><td>{_esc(prov.get('raw_label'))}</td></tr>",
         "</table></div><h2>Provenance</h2><div class='wrap'><table>",
     ]
@@ -913,6 +929,7 @@ def build_browser(
 
     from .eval.runner import RunError, open_dataset
     from .eval.tasks import load_task
+    from .judge import is_judged_run, judged_task
 
     if frames < 1:
         raise BrowseError(f"--frames must be at least 1, got {frames}")
@@ -927,6 +944,9 @@ def build_browser(
             loaded = open_runs(runs)
             spec = dataset_spec(dataset, loaded)
             task = load_task("failbench")
+            if loaded and all(is_judged_run(r.config) for r in loaded):
+                # The user's episodes are in no FailBench subset: the judge's own selection.
+                task = judged_task(task)
             try:
                 data = open_dataset(spec, task)
             except RunError as exc:

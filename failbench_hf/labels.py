@@ -129,8 +129,12 @@ def read_answers(path: str | Path) -> AnswerFile:
             )
             bad = True
         label = data.get("label")
-        if label is not None and not _is_int_in(label, (0, 1)):
-            out.problems.append(f"{where}: sample {sid!r}: label must be 0 or 1, got {label!r}")
+        # -1: a judged episode with no label (failbench judge). A file's label is a claim the
+        # join checks against the dataset's; a -1 beside a FailBench row's 0/1 is refused there.
+        if label is not None and not _is_int_in(label, (-1, 0, 1)):
+            out.problems.append(
+                f"{where}: sample {sid!r}: label must be 0, 1 or -1 (no label), got {label!r}"
+            )
             bad = True
         if sid in first_line:
             out.problems.append(

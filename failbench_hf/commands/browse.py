@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="F",
         dest="filters",
-        help="all-wrong | any-wrong | disagree | subset=S | label=L (repeat to combine: all must hold)",
+        help="all-wrong | any-wrong | disagree | subset=S | label=L | verdict=V (failure, success or"
+        " invalid: what a run answered; repeat to combine: all must hold)",
     )
     parser.add_argument(
         "--limit", type=int, default=None, metavar="N", help="first N selected samples"

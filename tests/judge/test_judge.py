@@ -212,3 +212,42 @@ def test_sigkill_mid_judge_then_resume(judge_env):
     assert len(read_predictions(out)) == 12
     assert "12 of 12 episodes judged" in rerun.stdout
     assert "by policy:" in rerun.stdout
+
+
+def test_browse_a_judged_run_of_unlabelled_episodes(judge_env, capsys):
+    table = write_table(judge_env / "data", 6)
+    rows = [json.loads(line) for line in table.read_text().splitlines()]
+    table.write_text("".join(json.dumps({k: v for k, v in r.items() if k != "label"}) + "\n"
+                             for r in rows))  # fmt: skip
+    out = judge_env / "run"
+    result = judge(_opts(table, out, model_args={"seed": 3}))
+    assert result.summary["label_agreement"] is None
+    failures = {r.sample_id for r in read_predictions(out) if r.prediction == 0}
+    assert {r.label for r in read_predictions(out)} == {-1}
+    assert 0 < len(failures) < 6
+    site = judge_env / "browse"
+    code = main(["browse", str(out), "--out", str(site), "--filter", "verdict=failure",
+                 "--no-progress"])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    index = (site / "index.html").read_text()
+    assert f"<b>{len(failures)}</b> samples" in index and "unlabelled" in index
+    assert len(list((site / "samples").glob("*.html"))) == len(failures)
+    for sid in failures:
+        assert sid in index
+
+
+def test_no_label_is_never_accepted_for_a_failbench_row(judge_env, capsys):
+    """Records may say -1 (no label) for judged episodes only: on FailBench rows the runner's
+    resume check and `failbench score` refuse it, as any label that is not the dataset's."""
+    run = judge_env / "eval"
+    args = ["eval", "--task", "failbench", "--detector", "random", "--dataset", "mini",
+            "--out", str(run), "--limit", "3", "--no-progress"]  # fmt: skip
+    assert main(args) == 0
+    lines = (run / "predictions.jsonl").read_text().splitlines()
+    first = json.loads(lines[0]) | {"label": -1}
+    (run / "predictions.jsonl").write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
+    capsys.readouterr()
+    assert main(args) == 2
+    assert "has label -1; the dataset says" in capsys.readouterr().err
+    assert main(["score", str(run)]) != 0
+    assert "label" in capsys.readouterr().err
