@@ -20,7 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "inputs", nargs="+", metavar="INPUT", help="LeRobot folder, Hub id or episode table"
     )
-    parser.add_argument("--detector", required=True, help="detector name (bundled) or YAML path")
+    parser.add_argument(
+        "--detector", default=None, help="detector name (bundled) or YAML path (required to judge)"
+    )
     parser.add_argument("--out", required=True, metavar="RUN", help="run directory")
     parser.add_argument(
         "--task", default="failbench", help="task whose protocol is used (default: failbench)"
@@ -90,6 +92,9 @@ def run(args: argparse.Namespace) -> int:
             text = merge_judged(args.inputs, args.out, args.calibrate_on, subsets, args.bootstrap)
             print(text)
             return 0
+        if not args.detector:
+            print("failbench judge: --detector is required (except with --merge)", file=sys.stderr)
+            return 2
         result = judge(
             JudgeOptions(
                 inputs=args.inputs,

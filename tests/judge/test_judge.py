@@ -165,14 +165,14 @@ def test_shards_and_merge(judge_env, capsys):
     assert not shard_ids[0] & shard_ids[1] and len(shard_ids[0] | shard_ids[1]) == 8
     merged = judge_env / "merged"
     code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard1"),
-                 "--out", str(merged), "--detector", "always-success"])  # fmt: skip
+                 "--out", str(merged)])  # fmt: skip
     assert code == 0, capsys.readouterr().err
     assert len(read_predictions(merged)) == 8
     summary = json.loads((merged / "judge.json").read_text())
     assert summary["overall"]["observed"]["estimate"] == 1.0 and summary["n_episodes"] == 8
     # The same shard twice is refused.
     code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard0"),
-                 "--out", str(judge_env / "m2"), "--detector", "x"])  # fmt: skip
+                 "--out", str(judge_env / "m2")])  # fmt: skip
     assert code == 2 and "both shard 0/2" in capsys.readouterr().err
 
 
