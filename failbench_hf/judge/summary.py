@@ -228,7 +228,12 @@ def summarize(
     header = ["group", "n", "success verdicts", "invalid", "observed rate [95% CI]"]
     if calibration:
         header.append("corrected rate [95% CI]")
-    truth = {k: v.get("true_success_rate") for k, v in agreement.items()}
+
+    def truth(key: str, name: str) -> float | None:
+        """The labelled success rate of a group (policy or task; "all" for every episode)."""
+        group = [r for r in labelled if name == "all" or (r[key] or "(none)") == name]
+        return sum(r["label"] == "success" for r in group) / len(group) if group else None
+
     if labelled:
         header.append("labelled rate")
     for heading, groups in (("policy", by_policy), ("task", by_task)):
@@ -239,7 +244,7 @@ def summarize(
             if calibration:
                 row.append(_rate_text(r.corrected))
             if labelled:
-                t = truth.get(name) if heading == "policy" else None
+                t = truth(heading, name)
                 row.append("-" if t is None else f"{t:.3f}")
             table.append(row)
         lines += ["", f"by {heading}:", render_table([heading, *header[1:]], table, right=set())]

@@ -251,3 +251,42 @@ def test_no_label_is_never_accepted_for_a_failbench_row(judge_env, capsys):
     assert "has label -1; the dataset says" in capsys.readouterr().err
     assert main(["score", str(run)]) != 0
     assert "label" in capsys.readouterr().err
+
+
+class _FlakyBackend:
+    """Answers "success", except that the episodes in ``fail`` get a failed request."""
+
+    batch_size = 1
+
+    def __init__(self, fail: set[str]):
+        self.fail = fail
+
+    def generate(self, requests):
+        from failbench_hf.eval.backends.base import ModelResponse, RequestFailure
+
+        return [
+            RequestFailure("HTTP 503 (server busy)")
+            if r.sample_id in self.fail
+            else ModelResponse("success")
+            for r in requests
+        ]
+
+    def describe(self):
+        return {"backend": "flaky test backend"}
+
+    def close(self):
+        pass
+
+
+def test_failed_requests_are_never_answers_and_are_retried(judge_env):
+    table = write_table(judge_env / "data", 4)
+    out = judge_env / "run"
+    first = judge(_opts(table, out, backend_factory=lambda d, c: _FlakyBackend({"ep001"})))
+    assert first.run.exit_code == 1 and first.run.pending == 1
+    assert "ep001" not in {r.sample_id for r in read_predictions(out)}
+    failures = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()]
+    assert [f["sample_id"] for f in failures] == ["ep001"]
+    assert first.summary["n_episodes"] == 3  # the summary covers the answered episodes only
+    second = judge(_opts(table, out, backend_factory=lambda d, c: _FlakyBackend(set())))
+    assert (second.run.exit_code, second.run.n_new) == (0, 1)
+    assert second.summary["n_episodes"] == 4
