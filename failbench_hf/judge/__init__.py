@@ -184,7 +184,9 @@ def judge(opts: JudgeOptions) -> JudgeResult:
         return tqdm(items, unit="episode", desc="prepare episodes", disable=not opts.progress)
 
     whole = folder_key(episodes, cameras, task.split)
-    folder = write_dataset(mine, cameras, task.split, cache_root() / "judge", bar, whole)
+    folder = write_dataset(
+        mine, cameras, task.split, cache_root() / "judge", bar if opts.progress else None, whole
+    )
     title = f"failbench judge: {len(episodes)} episode(s) of {', '.join(map(str, opts.inputs))}"
     texts: list[str] = []
 

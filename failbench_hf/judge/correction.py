@@ -14,13 +14,16 @@ The verdict rule is the same on both sides: an episode is judged a success when 
 answered success; an invalid answer (unparseable) is not a success. Only a rule applied alike to
 the calibration run and to the user's episodes keeps the correction unbiased.
 
-The CI covers the uncertainty of all three counts: each bootstrap replicate redraws the
-user's verdicts (the episodes of the group, with replacement) and the calibration run's
-verdicts on its successes and on its failures (each with replacement, so the class counts stay
-those of the run), and computes the estimate again; the percentile interval of the replicates,
-clipped to [0, 1], is the CI. A replicate whose ``sens + spec - 1`` is not positive (the
-redrawn detector is no better than chance) gives no estimate: it is counted at 0 for the lower
-bound and at 1 for the upper, so such a detector widens the CI instead of being dropped from it.
+The CI covers the uncertainty of all three counts (the group's success verdicts, the
+calibration's successes called success and failures called failure): each bootstrap replicate
+redraws the three rates and computes the estimate again; the percentile interval of the
+replicates, clipped to [0, 1], is the CI. Each rate is redrawn from its Jeffreys posterior,
+``Beta(k + 1/2, n - k + 1/2)``, a smoothed bootstrap: plain resampling redraws 0 successes of 3,
+or a calibration's 6 of 6, every time and gives a zero-width interval, which claims a certainty
+no such count holds; away from 0 and n the two agree. A replicate whose ``sens + spec - 1`` is
+not positive (the redrawn detector is no better than chance) gives no estimate: it is counted
+at 0 for the lower bound and at 1 for the upper, so such a detector widens the CI instead of
+being dropped from it.
 """
 
 from __future__ import annotations
@@ -166,6 +169,11 @@ class Rates:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
+def redraw(rng: np.random.Generator, k: int, n: int, size: int) -> np.ndarray:
+    """``size`` draws of a rate seen as ``k`` of ``n``, from its Jeffreys posterior."""
+    return rng.beta(k + 0.5, n - k + 0.5, size=size)
+
+
 def _quantiles(values: np.ndarray, confidence: float) -> tuple[float, float]:
     alpha = (1.0 - confidence) / 2.0
     lo, hi = np.quantile(values, [alpha, 1.0 - alpha])
@@ -192,15 +200,14 @@ def success_rates(
         return Rates(0, 0, 0, empty, empty if calibration else None)
     q = k / n
     rng = np.random.default_rng(seed)
-    # Resampling n binary verdicts with replacement is a binomial draw of the count.
-    q_star = rng.binomial(n, q, size=bootstrap) / n
+    q_star = redraw(rng, k, n, bootstrap)
     observed = Rate(q, *_quantiles(q_star, confidence))
     if calibration is None:
         return Rates(n, k, n_invalid, observed)
     sens, spec = calibration.sensitivity, calibration.specificity
     point = rogan_gladen(q, sens, spec)
-    sens_star = rng.binomial(calibration.n_pos, sens, size=bootstrap) / calibration.n_pos
-    spec_star = rng.binomial(calibration.n_neg, spec, size=bootstrap) / calibration.n_neg
+    sens_star = redraw(rng, calibration.tp, calibration.n_pos, bootstrap)
+    spec_star = redraw(rng, calibration.tn, calibration.n_neg, bootstrap)
     denom = sens_star + spec_star - 1.0
     undefined = denom <= 0
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -44,6 +44,7 @@ _WRIST_WORDS = ("wrist", "hand", "gripper", "eih", "ego")
 _FORMAT = 1  # bump when the folder's layout or row content changes
 #: The marker file of a folder of judged episodes: what it was made from.
 MARKER = "judge-episodes.json"
+BATCH = 32  # episodes per parquet file of the folder
 
 
 class JudgeInputError(ValueError):
@@ -372,14 +373,32 @@ def write_dataset(
                 )
     root.mkdir(parents=True, exist_ok=True)
     staged = root / f".staging-{uuid.uuid4().hex[:8]}"
+    quiet = progress is None and not datasets.utils.are_progress_bars_disabled()
+    if quiet:  # the caller shows no progress: nor do datasets' own bars
+        datasets.utils.disable_progress_bars()
     try:
         (staged / "data").mkdir(parents=True)
-        rows = [episode_row(e, cameras) for e in (progress or iter)(episodes)]
-        ds = datasets.Dataset.from_list(rows, features=FEATURES)
-        ds.to_parquet(str(staged / "data" / f"{split}-00000-of-00001.parquet"))
+        # In files of BATCH episodes, so memory holds one batch of clips, whatever the input.
+        batch: list[dict[str, Any]] = []
+        files: list[Path] = []
+
+        def flush() -> None:
+            path = staged / "data" / f"part-{len(files):05d}.parquet"
+            datasets.Dataset.from_list(batch, features=FEATURES).to_parquet(str(path))
+            files.append(path)
+            batch.clear()
+
+        for e in (progress or iter)(episodes):
+            batch.append(episode_row(e, cameras))
+            if len(batch) >= BATCH:
+                flush()
+        if batch:
+            flush()
+        for i, path in enumerate(files):
+            path.rename(path.with_name(f"{split}-{i:05d}-of-{len(files):05d}.parquet"))
         meta = {
             "format": _FORMAT,
-            "episodes": len(rows),
+            "episodes": len(episodes),
             "cameras": dict(cameras or {}),
             # The whole input (all shards): shards of one judged run share it.
             "input": input_key or target.name,
@@ -391,6 +410,8 @@ def write_dataset(
             if not (target / MARKER).is_file():  # not another process's copy
                 raise
     finally:
+        if quiet:
+            datasets.utils.enable_progress_bars()
         with contextlib.suppress(OSError):
             shutil.rmtree(staged)
     return target

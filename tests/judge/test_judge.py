@@ -290,3 +290,15 @@ def test_failed_requests_are_never_answers_and_are_retried(judge_env):
     second = judge(_opts(table, out, backend_factory=lambda d, c: _FlakyBackend(set())))
     assert (second.run.exit_code, second.run.n_new) == (0, 1)
     assert second.summary["n_episodes"] == 4
+
+
+def test_episodes_are_written_in_batches(judge_env, monkeypatch):
+    from failbench_hf.judge import inputs
+
+    monkeypatch.setattr(inputs, "BATCH", 2)
+    table = write_table(judge_env / "data", 5)
+    result = judge(_opts(table, judge_env / "run", detector="always-failure"))
+    files = sorted(p.name for p in (result.dataset / "data").iterdir())
+    assert files == [f"test-{i:05d}-of-00003.parquet" for i in range(3)]
+    assert len(read_predictions(judge_env / "run")) == 5
+    assert result.summary["overall"]["observed"]["estimate"] == 0.0
