@@ -302,3 +302,19 @@ def test_episodes_are_written_in_batches(judge_env, monkeypatch):
     assert files == [f"test-{i:05d}-of-00003.parquet" for i in range(3)]
     assert len(read_predictions(judge_env / "run")) == 5
     assert result.summary["overall"]["observed"]["estimate"] == 0.0
+
+
+def test_accelerate_ranks_write_their_own_shards(judge_env, monkeypatch, capsys):
+    table = write_table(judge_env / "data", 6)
+    out = judge_env / "run"
+    for rank in (0, 1):
+        monkeypatch.setenv("RANK", str(rank))
+        monkeypatch.setenv("WORLD_SIZE", "2")
+        result = judge(_opts(table, out, detector="always-failure"))
+        assert result.run.out == out / f"shard-{rank}-of-2"
+    monkeypatch.delenv("RANK")
+    monkeypatch.delenv("WORLD_SIZE")
+    shards = sorted(str(p) for p in out.glob("shard-*-of-2"))
+    assert main(["judge", "--merge", *shards, "--out", str(judge_env / "merged")]) == 0
+    assert len(read_predictions(judge_env / "merged")) == 6
+    assert "by policy:" in capsys.readouterr().out
