@@ -138,6 +138,7 @@ def read_episodes(
                 policy=policy or spec.rsplit("/", 1)[-1],
                 policy_column=policy_column,
                 label_column=label_column,
+                name=spec.rsplit("/", 1)[-1],
             )
         episodes += got
     return episodes

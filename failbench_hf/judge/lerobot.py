@@ -120,8 +120,10 @@ def read_lerobot(
     policy: str | None = None,
     policy_column: str | None = None,
     label_column: str | None = None,
+    name: str | None = None,
 ) -> list[Episode]:
-    """Every episode of the LeRobot dataset folder ``ds``; ids are ``<folder>/episode_NNNNNN``."""
+    """Every episode of the LeRobot dataset folder ``ds``; ids are ``<name>/episode_NNNNNN``,
+    ``name`` the dataset's (a Hub id's repository name; the folder's name by default)."""
     info_path = ds / "meta" / "info.json"
     info = _read_json(info_path)
     version = str(info.get("codebase_version", ""))
@@ -176,7 +178,7 @@ def read_lerobot(
             f"{table}: --policy-column {policy_column!r} is not an episode column"
             f" (they are {sorted(rows[0])[:16]})"
         )
-    name = ds.name
+    name = name or ds.name
     out = []
     for n, row in enumerate(rows):
         idx = row.get("episode_index")

@@ -318,3 +318,30 @@ def test_accelerate_ranks_write_their_own_shards(judge_env, monkeypatch, capsys)
     assert main(["judge", "--merge", *shards, "--out", str(judge_env / "merged")]) == 0
     assert len(read_predictions(judge_env / "merged")) == 6
     assert "by policy:" in capsys.readouterr().out
+
+
+def test_hub_id_read_from_the_cache_when_offline(judge_env, monkeypatch, capsys):
+    """A Hub id, with the Hub switched off, is read from the Hugging Face cache's snapshot at
+    the commit its ref points at (the runner's own offline rule), and recorded as id@commit."""
+    import shutil
+
+    ds = _lerobot_dataset()
+    cache = judge_env / "hub"
+    sha = "0123456789abcdef0123456789abcdef01234567"
+    repo = cache / "datasets--someone--policy_a"
+    shutil.copytree(ds / "policy_a", repo / "snapshots" / sha)
+    (repo / "refs").mkdir()
+    (repo / "refs" / "main").write_text(sha)
+    import huggingface_hub.constants
+
+    # The library reads HF_HUB_CACHE once, at import: set both.
+    monkeypatch.setenv("HF_HUB_CACHE", str(cache))
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    from failbench_hf.judge import read_episodes
+
+    episodes = read_episodes(["someone/policy_a"], label_column="next.success")
+    assert [e.episode_id for e in episodes] == [f"policy_a/episode_{i:06d}" for i in range(3)]
+    assert {e.source for e in episodes} == {f"someone/policy_a@{sha}"}
+    assert {e.policy for e in episodes} == {"policy_a"}
+    assert "read from the Hugging" in capsys.readouterr().err
