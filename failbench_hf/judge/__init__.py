@@ -192,13 +192,21 @@ def judge(opts: JudgeOptions) -> JudgeResult:
     texts: list[str] = []
 
     def finish(out: Path, records: list, data: Any) -> str:
+        n = len(data.sample_ids)
+        expected = n if opts.limit is None else min(n, max(0, opts.limit))
+        head = title
+        if len(records) < expected:
+            # As `failbench eval` heads a run short of its selection: the rates cover only
+            # the episodes answered so far.
+            head = f"INCOMPLETE ({len(records)} of {expected} episodes judged): {title}"
         text = summarize(
             out,
             records,
             data,
             calibration,
             bootstrap=opts.bootstrap,
-            title=f"{title}\nrun: {out}",
+            title=f"{head}\nrun: {out}",
+            n_expected=expected,
         )
         texts.append(text)
         return text

@@ -124,8 +124,18 @@ def merge_judged(
         write_json_atomic(out / CONFIG_FILE, merged)
         folder.started = True
         data = _combined(handles)
+        expected = sum(len(h.sample_ids) for h in handles)
+        title = f"merged: {out}"
+        if len(records) < expected:
+            title = f"INCOMPLETE ({len(records)} of {expected} episodes judged): {title}"
         return summarize(
-            out, records, data, calibration, bootstrap=bootstrap, title=f"merged: {out}"
+            out,
+            records,
+            data,
+            calibration,
+            bootstrap=bootstrap,
+            title=title,
+            n_expected=expected,
         )
 
 

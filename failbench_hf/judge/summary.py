@@ -166,6 +166,7 @@ def summarize(
     bootstrap: int = DEFAULT_BOOTSTRAP,
     seed: int = 0,
     title: str = "",
+    n_expected: int | None = None,
 ) -> str:
     """Write the episode table and the summaries of a judged run; return the printed text."""
     from ..tables import render_table
@@ -201,6 +202,8 @@ def summarize(
 
     summary = {
         "n_episodes": len(rows),
+        # Episodes of the run not answered yet (failed requests or media): rerun to finish.
+        "n_pending": max(0, (n_expected or len(rows)) - len(rows)),
         "calibration": calibration.as_dict() if calibration else None,
         "bootstrap": bootstrap,
         "confidence": 0.95,

@@ -287,9 +287,12 @@ def test_failed_requests_are_never_answers_and_are_retried(judge_env):
     failures = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()]
     assert [f["sample_id"] for f in failures] == ["ep001"]
     assert first.summary["n_episodes"] == 3  # the summary covers the answered episodes only
+    assert first.summary["n_pending"] == 1
+    assert first.text.startswith("INCOMPLETE (3 of 4 episodes judged)")
     second = judge(_opts(table, out, backend_factory=lambda d, c: _FlakyBackend(set())))
     assert (second.run.exit_code, second.run.n_new) == (0, 1)
-    assert second.summary["n_episodes"] == 4
+    assert second.summary["n_episodes"] == 4 and second.summary["n_pending"] == 0
+    assert not second.text.startswith("INCOMPLETE")
 
 
 def test_episodes_are_written_in_batches(judge_env, monkeypatch):
