@@ -30,7 +30,11 @@ from typing import Any
 PREDICTIONS_FILE = "predictions.jsonl"
 REQUIRED_FIELDS = ("sample_id", "subset", "label", "prediction")
 VALID_PREDICTIONS = (-1, 0, 1)
-VALID_LABELS = (0, 1)
+# -1: an episode with no label (``failbench judge`` on the user's own data). A FailBench run's
+# records are checked against the dataset's 0/1 labels before any use, so a -1 beside a
+# FailBench row is refused there (eval.join, the runner's resume check).
+VALID_LABELS = (-1, 0, 1)
+_LABELS_SAID = "0, 1 or -1 (no label)"
 
 
 class PredictionsFormatError(ValueError):
@@ -39,7 +43,8 @@ class PredictionsFormatError(ValueError):
 
 @dataclass
 class PredictionRecord:
-    """One finished sample. ``prediction`` is 0 failure, 1 success, -1 invalid (unparseable)."""
+    """One finished sample. ``prediction`` is 0 failure, 1 success, -1 invalid (unparseable);
+    ``label`` 0 or 1, or -1 for a judged episode whose data gives no label."""
 
     sample_id: str
     subset: str
@@ -97,9 +102,9 @@ def line_problems(data: Mapping[str, Any], where: str, *, record: bool = False) 
     if record and "label" not in data:
         problems.append(f"{where}: sample {sid!r} has no label")
     elif label is not None and not _is_int_in(label, VALID_LABELS):
-        problems.append(f"{where}: sample {sid!r}: label must be 0 or 1, got {label!r}")
+        problems.append(f"{where}: sample {sid!r}: label must be {_LABELS_SAID}, got {label!r}")
     elif record and label is None:
-        problems.append(f"{where}: sample {sid!r}: label must be 0 or 1, got None")
+        problems.append(f"{where}: sample {sid!r}: label must be {_LABELS_SAID}, got None")
     if record and not problems:
         try:
             _check_optional_fields(data, where)

@@ -135,6 +135,14 @@ class RunOptions:
     progress: bool = True
     print_table: bool = True
     backend_factory: Callable[[DetectorConfig, int | None], Backend] | None = None
+    #: Replaces FailBench's score at the end of the run (``failbench judge``: episodes in no
+    #: FailBench subset, maybe unlabelled): called with the run folder, every record and the
+    #: dataset, under the run lock; returns the text to print.
+    finish: Callable[[Path, list[PredictionRecord], DatasetHandle], str] | None = None
+    #: Replaces FailBench's score at the end of the run (``failbench judge``: episodes in no
+    #: FailBench subset, maybe unlabelled): called with the run folder, every record and the
+    #: dataset, under the run lock; returns the text to print.
+    finish: Callable[[Path, list[PredictionRecord], DatasetHandle], str] | None = None
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -331,6 +339,11 @@ def _write_results(plan: RunPlan, summary: RunSummary) -> None:
     out, task, detector = plan.out, plan.task, plan.detector
     records = read_predictions(out / PREDICTIONS_FILE)
     if not records:
+        return
+    if plan.opts.finish is not None:
+        text = plan.opts.finish(out, records, plan.data)
+        if plan.opts.print_table:
+            print(text)
         return
     summary.results = score_records(records, task.metric.get("invalid", "wrong"))
     spec = plan.opts.dataset or task.dataset_path
