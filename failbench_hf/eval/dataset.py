@@ -162,7 +162,7 @@ def resolve_dataset(spec: str, revision: str | None) -> tuple[str, str | None]:
             f"--dataset {spec}: not a folder here, and the Hub is switched off ({offline} is"
             f" set), so the Hub dataset {spec}@{revision or 'main'} cannot be resolved, and the"
             f" Hugging Face cache holds no download of it. Unset {offline}, or download it"
-            " (huggingface-cli download --repo-type dataset ...) and give its folder"
+            " (hf download --repo-type dataset ...) and give its folder"
         )
     try:
         from huggingface_hub import HfApi

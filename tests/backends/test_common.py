@@ -176,7 +176,11 @@ def test_registry_names_and_errors(monkeypatch: pytest.MonkeyPatch) -> None:
         registry.backend_class("failbench_hf.eval.backends.common:Nothing")
     # A missing optional library breaks only its own backend, with the extra to install.
     monkeypatch.setitem(sys.modules, "openai", None)
-    with pytest.raises(BackendError, match=r"pip install failbench-hf\[openai\]"):
+    # Both ways a user has the package: from the registry, and from a checkout of the repo.
+    with pytest.raises(
+        BackendError,
+        match=r"pip install failbench-hf\[openai\] \(from a checkout: pip install -e '\.\[openai\]'\)",
+    ):
         registry.create_backend("openai", {"model": "m", "base_url": "http://127.0.0.1:9/v1"})
     assert registry.backend_class("openai").__name__ == "OpenAIBackend"  # module imports fine
 

@@ -84,8 +84,11 @@ def test_a_dataset_that_is_not_a_folder_or_hub_id_is_no_such_folder(tmp_path, na
 
 def test_a_hub_id_while_offline_is_said_up_front(tmp_path, monkeypatch):
     monkeypatch.setenv("HF_HUB_OFFLINE", "1")
-    with pytest.raises(RunError, match=r"the Hub is switched off \(HF_HUB_OFFLINE is set\)"):
+    with pytest.raises(RunError, match=r"the Hub is switched off \(HF_HUB_OFFLINE is set\)") as err:
         run("someone/failbench-copy", tmp_path / "run")
+    # huggingface_hub 2.x installs `hf`; `huggingface-cli` is gone.
+    assert "(hf download --repo-type dataset ...)" in str(err.value)
+    assert "huggingface-cli" not in str(err.value)
     assert not (tmp_path / "run").exists()
 
 

@@ -46,8 +46,11 @@ _BACKENDS: dict[str, BackendSpec] = {
 
 
 def install_hint(extra: str | None) -> str:
-    """The pip command that installs an extra (or the package itself)."""
-    return f"pip install failbench-hf[{extra}]" if extra else "pip install failbench-hf"
+    """The pip commands that install an extra (or the package itself): from the registry, and
+    from a checkout of the repository (where most users of a research package stand)."""
+    if not extra:
+        return "pip install failbench-hf (from a checkout: pip install -e .)"
+    return f"pip install failbench-hf[{extra}] (from a checkout: pip install -e '.[{extra}]')"
 
 
 def require(module: str, *, backend: str, extra: str | None) -> ModuleType:
