@@ -27,11 +27,14 @@ with one task per entry the results carry.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime as _dt
 import html
 import io
 import json
+import os
 import re
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +44,7 @@ import yaml
 
 from . import __version__
 from .atomic import write_json_atomic, write_text_atomic
+from .hub import DEFAULT_DATASET_REPO
 from .labels import (
     AnswerFile,
     Joined,
@@ -68,8 +72,18 @@ SUMMARY = ("macro_ba", "micro_ba", "macro_ba_real", "macro_ba_sim")
 HUB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*/[A-Za-z0-9][A-Za-z0-9_.\-]*")
 # A commit sha, tag or branch name; it becomes a folder of the results repo, so no "/" or "..".
 _REVISION = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
-_PARAMS = re.compile(r"\s*(\d+(?:\.\d+)?)\s*([kKmMbBtT]?)\s*")
+_PARAMS = re.compile(r"\s*(\d{1,16}(?:\.\d{1,16})?)\s*([kKmMbBtT]?)\s*")
 _SCALE = {"": 1, "k": 10**3, "m": 10**6, "b": 10**9, "t": 10**12}
+# No model has a quadrillion parameters; a count past it is a typo or a hostile file.
+MAX_PARAMS = 10**15
+# The one dataset the board ranks submissions on unless --dataset names another, once.
+BENCHMARK_DATASET = DEFAULT_DATASET_REPO
+#: The paper's panel was scored on every sample of the benchmark.
+PAPER_N = sum(spec.n for spec in SUBSETS.values())
+# A submission's files are read whole: bounds far above any real one (2,197 lines with their
+# raw answers), so a link to /dev/zero or a huge file is refused before it is read.
+METADATA_LIMIT = 1 << 20
+PREDICTIONS_LIMIT = 256 << 20
 
 
 class SubmissionError(ValueError):
@@ -85,15 +99,31 @@ def parse_params(value: str | int | None) -> int | None:
         return None
     if isinstance(value, int) and not isinstance(value, bool):
         if value <= 0:
-            raise SubmissionError(f"params {value}: must be a positive count")
+            raise SubmissionError(f"params {_short(value)}: must be a positive count")
+        if value > MAX_PARAMS:
+            raise SubmissionError(
+                f"params {_short(value)}: more than {MAX_PARAMS:.0e}, not a count"
+            )
         return value
-    m = _PARAMS.fullmatch(str(value))
+    m = _PARAMS.fullmatch(str(value)) if isinstance(value, str | float) else None
     if not m:
-        raise SubmissionError(f"params {value!r}: expected a count such as 8B, 350M or 7000000000")
+        raise SubmissionError(
+            f"params {_short(value)}: expected a count such as 8B, 350M or 7000000000"
+        )
     count = round(float(m.group(1)) * _SCALE[m.group(2).lower()])
     if count <= 0:
         raise SubmissionError(f"params {value!r}: must be positive")
+    if count > MAX_PARAMS:
+        raise SubmissionError(f"params {_short(value)}: more than {MAX_PARAMS:.0e}, not a count")
     return count
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters: a 5,000-digit number is named, not printed."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"<a {'negative ' if value < 0 else ''}number of about {int(value.bit_length() * 0.30103)} digits>"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def format_params(count: int | None) -> str:
@@ -112,9 +142,61 @@ def check_model_id(model: str) -> str:
     return model
 
 
-def leaderboard_reference(dataset: str) -> Reference:
-    """What every submission is scored against: every sample of ``dataset``."""
-    return reference_for(dataset, LEADERBOARD_TASK)
+def is_hub_dataset(value: Any) -> bool:
+    """``owner/name`` that is not a folder here: a Hub dataset id (not ``mini``, not a path)."""
+    return isinstance(value, str) and bool(HUB_ID.fullmatch(value)) and not Path(value).exists()
+
+
+def leaderboard_reference(dataset: str, revision: str | None = None) -> Reference:
+    """What every submission is scored against: every sample of ``dataset``; a Hub dataset
+    pinned to the commit ``revision`` (default ``main``) points at now, recorded in the
+    reference's ``revision`` so what was scored can be named (and loaded) again."""
+    from .eval.runner import RunError, resolve_dataset
+    from .eval.tasks import load_task
+
+    task = load_task(LEADERBOARD_TASK)
+    if is_hub_dataset(dataset):
+        try:
+            _, commit = resolve_dataset(dataset, revision)
+        except RunError as exc:
+            raise JoinError(str(exc)) from exc
+        task = dataclasses.replace(task, revision=commit)
+    elif revision is not None:
+        raise JoinError(
+            f"--revision {revision}: only a Hub dataset has revisions, {dataset!r} is not one"
+        )
+    return reference_for(dataset, task)
+
+
+def reference_summary(reference: Reference) -> dict[str, Any]:
+    """What a score was computed on, as every row and file states it."""
+    return {
+        "id": reference.spec,
+        "revision": reference.revision,
+        "fingerprint": reference.fingerprint,
+        "n_samples": len(reference.expected),
+    }
+
+
+def describe_dataset(d: Mapping[str, Any]) -> str:
+    """``metric-ai-lab/failbench@abc123 (sha256-content:..., n = 2197)``."""
+    at = f"@{d['revision']}" if d.get("revision") else ""
+    return f"{d.get('id')}{at} ({d.get('fingerprint')}, n = {d.get('n_samples')})"
+
+
+def eval_results_target(dataset: Mapping[str, Any]) -> tuple[str, str] | None:
+    """``(Hub id, commit)`` that ``.eval_results`` may name for a score on ``dataset`` (a
+    :func:`reference_summary`), or None: only a Hub dataset at a pinned commit is named there,
+    never ``mini`` or a local build (their scores would be published as the benchmark's). The
+    one rule of the leaderboard's ``eval_results/`` and ``push_submission``'s PR."""
+    rev = dataset.get("revision")
+    if (
+        is_hub_dataset(dataset.get("id"))
+        and isinstance(rev, str)
+        and re.fullmatch(r"[0-9a-f]{40}", rev)
+    ):
+        return dataset["id"], rev
+    return None
 
 
 # --- submit ------------------------------------------------------------------------------------
@@ -219,23 +301,55 @@ class Validation:
     problems: list[str] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
     joined: Joined | None = None
+    #: The dataset the submission was checked against (None when it could not be opened).
+    reference: Reference | None = None
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
 
+def file_problem(path: Path, limit: int) -> str | None:
+    """Why ``path`` cannot be one of a submission's two files, or None: it must be a regular
+    file (not a link, a FIFO that blocks a reader forever, or a device such as ``/dev/zero``
+    that never ends) of at most ``limit`` bytes. Checked before a byte is read."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return f"{path}: missing"
+    except OSError as exc:
+        return f"{path}: cannot be read ({exc.strerror or exc})"
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path}: is a symbolic link; a submission's files are regular files"
+    if not stat.S_ISREG(st.st_mode):
+        return f"{path}: not a regular file (a FIFO, device, socket or folder)"
+    if st.st_size > limit:
+        return f"{path}: {st.st_size:,} bytes, more than any submission holds ({limit:,})"
+    return None
+
+
 def _check_metadata(path: Path, problems: list[str]) -> dict[str, Any]:
+    problem = file_problem(path, METADATA_LIMIT)
+    if problem is not None:
+        problems.append(
+            f"{path}: missing (a submission needs {METADATA_FILE})"
+            if problem.endswith(": missing")
+            else problem
+        )
+        return {}
     try:
         # A submission is untrusted input: an alias bomb is refused, not expanded.
         data = safe_load_bounded(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        problems.append(f"{path}: missing (a submission needs {METADATA_FILE})")
+    except OSError as exc:
+        problems.append(f"{path}: cannot be read ({exc.strerror or exc})")
         return {}
     except (yaml.YAMLError, YamlLoadError, UnicodeDecodeError) as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"{path}:{mark.line + 1}" if mark is not None else str(path)
         problems.append(f"{where}: not valid YAML ({getattr(exc, 'problem', exc)})")
+        return {}
+    except ValueError as exc:  # an integer of more digits than Python converts
+        problems.append(f"{path}: not valid YAML ({str(exc)[:120]})")
         return {}
     if not isinstance(data, dict):
         problems.append(f"{path}: expected a mapping of fields, got {type(data).__name__}")
@@ -250,7 +364,7 @@ def _check_metadata(path: Path, problems: list[str]) -> dict[str, Any]:
         if value is None:
             problems.append(f"{path}: {key}: missing")
         elif not check(value):
-            problems.append(f"{path}: {key}: {message}, got {value!r}")
+            problems.append(f"{path}: {key}: {message}, got {_short(value)}")
 
     need("model", lambda v: isinstance(v, str) and bool(HUB_ID.fullmatch(v)), "expected ORG/NAME")
     need("type", lambda v: v in MODEL_TYPES, f"expected one of {', '.join(MODEL_TYPES)}")
@@ -271,9 +385,13 @@ def _check_metadata(path: Path, problems: list[str]) -> dict[str, Any]:
             parse_params(data["params"])
         except SubmissionError as exc:
             problems.append(f"{path}: {exc}")
-    rev = data.get("revision")
-    if rev is not None and not (isinstance(rev, str) and _REVISION.fullmatch(rev)):
-        problems.append(f"{path}: revision: expected a commit or tag name, got {rev!r}")
+    for key, value in (
+        ("revision", data.get("revision")),
+        ("dataset.revision", (data.get("dataset") or {}).get("revision")
+         if isinstance(data.get("dataset"), dict) else None),
+    ):  # fmt: skip
+        if value is not None and not (isinstance(value, str) and _REVISION.fullmatch(value)):
+            problems.append(f"{path}: {key}: expected a commit or tag name, got {_short(value)}")
     return data
 
 
@@ -287,23 +405,64 @@ def _is_iso_date(value: Any) -> bool:
     return True
 
 
-def validate_submission(folder: str | Path, dataset: str | None = None) -> Validation:
+def metadata_dataset(metadata: Mapping[str, Any]) -> dict[str, Any]:
+    """What the metadata says the submission was made on (id, revision, fingerprint, n), each
+    value as written when it has the right type, else None."""
+    d = metadata.get("dataset")
+    d = d if isinstance(d, dict) else {}
+    n = d.get("n_samples")
+    return {
+        "id": d.get("id") if isinstance(d.get("id"), str) else None,
+        "revision": d.get("revision") if isinstance(d.get("revision"), str) else None,
+        "fingerprint": d.get("fingerprint") if isinstance(d.get("fingerprint"), str) else None,
+        "n_samples": n if isinstance(n, int) and not isinstance(n, bool) else None,
+    }
+
+
+def _names_reference(dataset_id: str, reference: Reference) -> bool:
+    """Whether a submission's ``dataset.id`` names ``reference``: the same spec, or a path to
+    the same folder (compared as paths, nothing is opened)."""
+    if dataset_id == reference.spec:
+        return True
+    if dataset_id == "mini" or is_hub_dataset(dataset_id) or is_hub_dataset(reference.spec):
+        return False
+    try:
+        return Path(dataset_id).expanduser().resolve() == Path(reference.location).resolve()
+    except (OSError, ValueError, RuntimeError):
+        return False
+
+
+def validate_submission(
+    folder: str | Path,
+    dataset: str | None = None,
+    *,
+    reference: Reference | None = None,
+) -> Validation:
     """Check a submission folder; every problem is listed (with its line where it has one).
 
-    Checked: metadata complete and well-formed; every line readable, prediction in {-1, 0, 1},
-    no label field; every sample id of the dataset exactly once (duplicates, unknown ids and
-    missing ids each named); the dataset's fingerprint equal to the one the metadata records.
-    ``dataset`` overrides the metadata's dataset id.
+    Checked: both files regular and of a sane size (never a link, FIFO or device); metadata
+    complete and well-formed; every line readable, prediction in {-1, 0, 1}, no label field;
+    every sample id of the dataset exactly once (duplicates, unknown ids and missing ids each
+    named); the dataset's fingerprint equal to the one the metadata records.
+
+    The dataset is ``reference`` (already opened: the leaderboard's one reference), else
+    ``dataset``, else the metadata's ``dataset.id`` at its ``dataset.revision`` -- but only
+    when that is ``mini`` or a Hub id: a path written in a submission is never opened (it
+    could name any folder of this machine, ``/`` included).
     """
     folder = Path(folder)
     v = Validation(folder)
     v.metadata = _check_metadata(folder / METADATA_FILE, v.problems)
-    ds = dataset or (v.metadata.get("dataset") or {}).get("id")
-    try:
-        answers: AnswerFile | None = read_answers(folder / PREDICTIONS_FILE)
-    except FileNotFoundError:
-        v.problems.append(f"{folder / PREDICTIONS_FILE}: missing")
-        answers = None
+    claimed = metadata_dataset(v.metadata)
+    answers: AnswerFile | None = None
+    problem = file_problem(folder / PREDICTIONS_FILE, PREDICTIONS_LIMIT)
+    if problem is not None:
+        v.problems.append(problem)
+    else:
+        try:
+            answers = read_answers(folder / PREDICTIONS_FILE)
+        except (FileNotFoundError, OSError) as exc:
+            v.problems.append(f"{folder / PREDICTIONS_FILE}: cannot be read ({exc})")
     if answers is not None:
         if answers.torn_line is not None:
             v.problems.append(
@@ -316,19 +475,40 @@ def validate_submission(folder: str | Path, dataset: str | None = None) -> Valid
                 f" carr{'y' if many else 'ies'} a label field; a submission has none (labels"
                 " are the dataset's)"
             )
-    if not ds:
-        v.problems.append(f"{folder}: no dataset to validate against (metadata or --dataset)")
-        return v
-    try:
-        reference = leaderboard_reference(ds)
-    except JoinError as exc:
-        v.problems.append(f"dataset {ds!r}: {exc}")
-        return v
-    recorded = (v.metadata.get("dataset") or {}).get("fingerprint")
+    if reference is None:
+        ds = dataset
+        if ds is None:
+            ds = claimed["id"]
+            if ds is not None and ds != "mini" and not is_hub_dataset(ds):
+                v.problems.append(
+                    f"{folder / METADATA_FILE}: dataset.id {_short(ds)} is not a Hub dataset"
+                    " id or 'mini'; a path in a submission is never opened: give the dataset"
+                    " with --dataset"
+                )
+                return v
+        if not ds:
+            v.problems.append(f"{folder}: no dataset to validate against (metadata or --dataset)")
+            return v
+        revision = claimed["revision"] if dataset is None and is_hub_dataset(ds) else None
+        try:
+            reference = leaderboard_reference(ds, revision)
+        except JoinError as exc:
+            v.problems.append(f"dataset {ds!r}: {exc}")
+            return v
+    ds = reference.spec
+    v.reference = reference
+    if claimed["id"] is not None and not _names_reference(claimed["id"], reference):
+        v.problems.append(
+            f"{folder / METADATA_FILE}: dataset.id {_short(claimed['id'])} is not the dataset"
+            f" checked against, {describe_dataset(reference_summary(reference))}; not scored"
+            " against it"
+        )
+    recorded = claimed["fingerprint"]
     if recorded and recorded != reference.fingerprint:
         v.problems.append(
-            f"{folder / METADATA_FILE}: dataset.fingerprint {recorded} does not match dataset"
-            f" {ds!r} ({reference.fingerprint})"
+            f"{folder / METADATA_FILE}: dataset.fingerprint {recorded} does not match: made on"
+            f" dataset {describe_dataset(claimed)}, not on"
+            f" {describe_dataset(reference_summary(reference))}; not scored against it"
         )
     if answers is None:
         return v
@@ -337,11 +517,12 @@ def validate_submission(folder: str | Path, dataset: str | None = None) -> Valid
     # benchmark does not ask for, then disagreements, then each missing id.
     v.problems.extend(answers.problems)
     v.problems.extend(
-        f"{answers.path}:{a.line}: sample {a.sample_id!r} is not in dataset {ds!r}"
+        f"{answers.path}:{a.line}: sample {_short(a.sample_id)} is not in dataset {ds!r}"
         for a in v.joined.unknown
     )
     v.problems.extend(
-        f"{answers.path}:{a.line}: sample {a.sample_id!r} is not one of the benchmark's samples"
+        f"{answers.path}:{a.line}: sample {_short(a.sample_id)} is not one of the benchmark's"
+        " samples"
         for a in v.joined.outside
     )
     v.problems.extend(v.joined.disagreements)
@@ -380,8 +561,7 @@ def score_submission(
         "n_samples": results["n_samples"],
         "n_invalid": results["n_invalid"],
         "path": str(validation.folder),
-        "dataset_id": (meta.get("dataset") or {}).get("id"),
-        "dataset_revision": (meta.get("dataset") or {}).get("revision"),
+        **_dataset_fields(reference_summary(validation.joined.reference)),
     }
     for key in SUMMARY:
         _put(row, key, results, key)
@@ -390,6 +570,26 @@ def score_submission(
         if key is not None:
             _put(row, s, results, key)
     return row
+
+
+def _dataset_fields(d: Mapping[str, Any]) -> dict[str, Any]:
+    """The columns that say what a row was scored on: every row of every output carries them."""
+    at = f"@{d['revision'][:12]}" if d.get("revision") else ""
+    return {
+        "dataset": f"{d.get('id')}{at}",
+        "dataset_id": d.get("id"),
+        "dataset_revision": d.get("revision"),
+        "dataset_fingerprint": d.get("fingerprint"),
+    }
+
+
+#: What the paper's rows were scored on (its release: every sample of the benchmark).
+PAPER_DATASET = {
+    "id": f"{BENCHMARK_DATASET} (paper)",
+    "revision": None,
+    "fingerprint": None,
+    "n_samples": PAPER_N,
+}
 
 
 def _put(row: dict[str, Any], name: str, results: Mapping[str, Any], key: str) -> None:
@@ -413,7 +613,8 @@ def reported_panel(path: Path = PANEL_FILE) -> list[dict[str, Any]]:
                     "params": parse_params(raw["params"] or None),
                     "source": "paper (tab:results, tab:results-subsets)",
                     # The paper scored its panel on the full benchmark.
-                    "n_samples": sum(spec.n for spec in SUBSETS.values()),
+                    "n_samples": PAPER_N,
+                    **_dataset_fields(PAPER_DATASET),
                 }
                 for key in (*SUMMARY, *PAPER_ORDER):
                     row[key] = float(raw[key])
@@ -424,56 +625,102 @@ def reported_panel(path: Path = PANEL_FILE) -> list[dict[str, Any]]:
 
 
 def find_submissions(root: str | Path) -> list[Path]:
-    """Every folder under ``root`` (``root`` included) that holds a ``metadata.yaml``."""
+    """Every folder under ``root`` (``root`` included) that holds an entry named
+    ``metadata.yaml`` of any kind (a FIFO or a link is a submission to reject, not to skip).
+    Links to folders are not followed: a link to ``/`` does not walk the file system."""
     root = Path(root)
     if not root.is_dir():
         raise SubmissionError(f"{root}: not a folder of submissions")
-    return sorted(p.parent for p in root.rglob(METADATA_FILE) if p.is_file())
+    found = []
+    for here, dirs, files in os.walk(root, followlinks=False):
+        dirs.sort()
+        if METADATA_FILE in files or METADATA_FILE in dirs:
+            found.append(Path(here))
+    return sorted(found)
 
 
 @dataclass
 class Leaderboard:
     rows: list[dict[str, Any]]
     rejected: list[dict[str, Any]]
+    #: ``{"reference": reference_summary(...)}``: the one dataset every submission was scored on.
     dataset: dict[str, Any]
+
+    @property
+    def reference(self) -> dict[str, Any]:
+        return self.dataset["reference"]
+
+
+def comparable_with_paper(reference: Mapping[str, Any]) -> bool:
+    """Whether the paper's rows rank beside submissions scored on ``reference``: only on the
+    benchmark itself (its Hub dataset, every one of its samples)."""
+    return (
+        reference.get("n_samples") == PAPER_N
+        and eval_results_target(reference) is not None
+        and reference.get("id") == BENCHMARK_DATASET
+    )
 
 
 def build_leaderboard(
     root: str | Path,
     dataset: str | None = None,
     *,
+    revision: str | None = None,
     bootstrap: int = DEFAULT_BOOTSTRAP,
     seed: int = 0,
     include_reported: bool = True,
     progress: bool = True,
 ) -> Leaderboard:
-    """Validate and score every submission under ``root``; add the paper's rows.
+    """Validate and score every submission under ``root`` against ONE reference; add the
+    paper's rows.
 
-    An invalid submission is not scored: it is listed in ``rejected`` with its problems.
-    ``dataset`` overrides each submission's own dataset id. Rows are sorted by macro BA.
+    The reference is ``dataset`` (given once, for every submission) or the benchmark
+    (:data:`BENCHMARK_DATASET` at ``revision``, default ``main``, pinned to its commit).
+    What a submission's metadata names is checked against it, never used instead: one made on
+    another dataset (``mini``, a build shipped in its own folder) is rejected, saying what it
+    was made on. An invalid or hostile submission is listed in ``rejected`` with its problems
+    and the others are scored. Rows are sorted by macro BA; the paper's rows are ranked among
+    them only when the reference is the benchmark (:func:`comparable_with_paper`), else they
+    are listed after, unranked.
     """
     from tqdm.auto import tqdm
 
+    reference = leaderboard_reference(dataset or BENCHMARK_DATASET, revision)
+    summary = reference_summary(reference)
     folders = find_submissions(root)
     rows, rejected = [], []
-    seen_dataset: dict[str, Any] = {}
     for folder in tqdm(folders, desc="submissions", unit="sub", disable=not progress):
-        v = validate_submission(folder, dataset)
-        if not v.ok:
+        try:
+            v = validate_submission(folder, reference=reference)
+            row = score_submission(v, bootstrap=bootstrap, seed=seed) if v.ok else None
+        except Exception as exc:  # a bug must not take the board down; the fuzz test bans this
+            v = Validation(
+                folder, problems=[f"{folder}: {UNREADABLE} ({type(exc).__name__}: {exc})"]
+            )
+            row = None
+        if row is None:
             rejected.append({"path": str(folder), "problems": v.problems})
             continue
-        rows.append(score_submission(v, bootstrap=bootstrap, seed=seed))
-        ref = v.joined.reference
-        seen_dataset.setdefault(
-            ref.fingerprint,
-            {"id": ref.spec, "fingerprint": ref.fingerprint, "n_samples": len(ref.expected)},
-        )
+        rows.append(row)
+    ranked = rows
+    unranked: list[dict[str, Any]] = []
     if include_reported:
-        rows.extend(reported_panel())
-    rows.sort(key=lambda r: (r.get("macro_ba") is None, -(r.get("macro_ba") or 0.0)))
-    for rank, row in enumerate(rows, start=1):
+        if comparable_with_paper(summary):
+            ranked = rows + reported_panel()
+        else:
+            unranked = reported_panel()
+    key = lambda r: (r.get("macro_ba") is None, -(r.get("macro_ba") or 0.0))  # noqa: E731
+    ranked.sort(key=key)
+    unranked.sort(key=key)
+    for rank, row in enumerate(ranked, start=1):
         row["rank"] = rank
-    return Leaderboard(rows, rejected, {"datasets": list(seen_dataset.values())})
+    for row in unranked:
+        row["rank"] = None
+    return Leaderboard(ranked + unranked, rejected, {"reference": summary})
+
+
+#: The reason a submission that crashed the scorer is rejected with (never expected).
+UNREADABLE = "could not be scored"
 
 
 # --- writing -----------------------------------------------------------------------------------
@@ -485,6 +732,7 @@ COLUMNS: tuple[tuple[str, str], ...] = (
     ("type", "type"),
     ("weights", "weights"),
     ("params", "params"),
+    ("dataset", "dataset"),
     ("n_samples", "n"),
     ("macro_ba", "Macro"),
     ("micro_ba", "Micro"),
@@ -524,7 +772,9 @@ def to_csv(board: Leaderboard) -> str:
         header.append(key)
         if key in SCORE_KEYS:
             header += [f"{key}_ci_low", f"{key}_ci_high"]
-    header += ["revision", "detector", "n_samples", "n_invalid", "date"]
+    extra = ("revision", "detector", "n_invalid", "date", "dataset_id", "dataset_revision",
+             "dataset_fingerprint")  # fmt: skip
+    header += list(extra)
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(header)
     for row in board.rows:
@@ -534,10 +784,7 @@ def to_csv(board: Leaderboard) -> str:
             if key in SCORE_KEYS:
                 ci = row.get(f"{key}_ci") or ["", ""]
                 cells += ci
-        cells += [
-            row.get(k) if row.get(k) is not None else ""
-            for k in ("revision", "detector", "n_samples", "n_invalid", "date")
-        ]
+        cells += [row.get(k) if row.get(k) is not None else "" for k in extra]
         writer.writerow(cells)
     return buf.getvalue()
 
@@ -552,10 +799,12 @@ def to_markdown(board: Leaderboard) -> str:
         " numbers (two decimals, no CIs); `submission` rows are scored here against the"
         " dataset's labels, with 95% bootstrap CIs on the summary scores.",
         "",
-        *(
-            f"Submissions scored against dataset `{d['id']}` ({d['fingerprint']}, n ="
-            f" {d['n_samples']}); reported rows are the paper's, on the full 2,197 samples."
-            for d in board.dataset["datasets"]
+        f"Every submission is scored against one dataset, `{describe_dataset(board.reference)}`;"
+        f" reported rows are the paper's, on its {PAPER_N:,} samples"
+        + (
+            "."
+            if comparable_with_paper(board.reference)
+            else ", listed after the submissions and not ranked with them (another dataset)."
         ),
         "",
     ]
@@ -670,6 +919,10 @@ def to_html(board: Leaderboard) -> str:
         " sample. † reflect has failures only: failure recall, in no macro. Grey rows are the"
         " paper's published numbers; the others are submissions scored here against the"
         " dataset's labels, with 95% bootstrap intervals under each score.</p>"
+        f"<p>Submissions scored against <code>{esc(describe_dataset(board.reference))}</code>;"
+        f" the paper's rows are on its {PAPER_N:,} samples"
+        + ("" if comparable_with_paper(board.reference) else ", not ranked with them")
+        + ".</p>"
         f'<div class="wrap"><table id="board"><thead><tr>{head}</tr></thead>'
         f"<tbody>{''.join(body)}</tbody></table></div>{rejected}"
         f"<script>{_HTML_SCRIPT}</script></body></html>\n"
@@ -775,21 +1028,30 @@ def slug(model: str) -> str:
     return model.replace("/", "__")
 
 
-def write_eval_results(board: Leaderboard, out: str | Path, dataset_id: str) -> list[Path]:
-    """For each submission row, ``out/eval_results/<org__name>.yaml`` in the Hub's
-    ``.eval_results`` form (for a PR to that model's repo), and ``out/eval.yaml``."""
+def write_eval_results(board: Leaderboard, out: str | Path) -> tuple[list[Path], str | None]:
+    """``out/eval.yaml`` and, when the board's reference is a Hub dataset at a pinned commit
+    (:func:`eval_results_target`), for each submission row ``out/eval_results/<org__name>.yaml``
+    in the Hub's ``.eval_results`` form naming that dataset and commit. Returns the files and,
+    when ``eval_results/`` was not written, why."""
     out = Path(out)
     written = [write_text_atomic(out / "eval.yaml", benchmark_eval_yaml())]
+    target = eval_results_target(board.reference)
+    if target is None:
+        return written, (
+            f"eval_results/ not written: the submissions were scored on"
+            f" {describe_dataset(board.reference)}, not a Hub dataset at a pinned revision"
+        )
+    hub_id, commit = target
     for row in board.rows:
         if row.get("kind") != "submission":
             continue
-        entries = eval_result_entries(row, dataset_id, dataset_revision=row.get("dataset_revision"))
+        entries = eval_result_entries(row, hub_id, dataset_revision=commit)
         written.append(
             write_text_atomic(
                 out / "eval_results" / f"{slug(row['model'])}.yaml", eval_results_yaml(entries)
             )
         )
-    return written
+    return written, None
 
 
 __all__ = [

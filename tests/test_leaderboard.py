@@ -7,8 +7,11 @@ import csv
 import importlib.util
 import io
 import json
+import os
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -19,6 +22,7 @@ from failbench_hf.cli import main
 from failbench_hf.labels import join_path, score_joined
 from failbench_hf.leaderboard import (
     COLUMNS,
+    UNREADABLE,
     benchmark_eval_yaml,
     eval_result_entries,
     eval_results_yaml,
@@ -111,7 +115,7 @@ def test_validate_lists_every_problem_with_its_line(subs, tmp_path, capsys):
     n = len(lines)
     expected = [
         "metadata.yaml: weights: missing",
-        "dataset.fingerprint sha256-content:0000:55 does not match",
+        "dataset.fingerprint sha256-content:0000:55 does not match: made on dataset mini",
         "predictions.jsonl: line 1 carries a label field",
         "predictions.jsonl:2: sample",
         "must be 0 (failure), 1 (success) or -1",
@@ -136,15 +140,19 @@ def test_leaderboard_from_two_submissions_and_the_reported_rows(subs, tmp_path, 
     root, runs = subs
     out = tmp_path / "board"
     args = ["leaderboard", str(root / "subs"), "--out", str(out), "--bootstrap", "200",
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--dataset", "mini"]  # fmt: skip
     assert main(args) == 0
     data = json.loads((out / "leaderboard.json").read_text())
     rows = data["rows"]
     kinds = [r["kind"] for r in rows]
-    assert kinds.count("submission") == 2 and kinds.count("reported") == 13
-    assert [r["rank"] for r in rows] == list(range(1, 16))
-    macros = [r["macro_ba"] for r in rows]
+    # Scored on mini (55 samples), the submissions are ranked among themselves; the paper's
+    # rows (2,197 samples) follow, unranked.
+    assert kinds == ["submission"] * 2 + ["reported"] * 13
+    assert [r["rank"] for r in rows] == [1, 2] + [None] * 13
+    macros = [r["macro_ba"] for r in rows[:2]]
     assert macros == sorted(macros, reverse=True)
+    assert data["dataset"]["reference"]["id"] == "mini"
+    assert data["dataset"]["reference"]["n_samples"] == 55
     # A submission row is the score of its run against the dataset, with CIs.
     fail_row = next(r for r in rows if r["model"] == "baselines/always-failure")
     expected = score_joined(join_path(runs["fail"]))
@@ -164,11 +172,12 @@ def test_leaderboard_from_two_submissions_and_the_reported_rows(subs, tmp_path, 
     assert page.count('<tr class="submission">') == 2 and page.count('<tr class="reported">') == 13
     assert "addEventListener('click'" in page and 'data-type="number"' in page
     assert not re.search(r"""(src|href)=["']?(https?:)?//""", page)  # self-contained
-    # The Hub forms beside it.
-    eval_yaml = yaml.safe_load((out / "eval.yaml").read_text())
-    task_ids = {t["id"] for t in eval_yaml["tasks"]}
-    hub = yaml.safe_load((out / "eval_results" / "baselines__random.yaml").read_text())
-    assert {e["dataset"]["task_id"] for e in hub} <= task_ids
+    # The benchmark's eval.yaml beside it; no eval results for a score on mini (item 7).
+    assert {t["id"] for t in yaml.safe_load((out / "eval.yaml").read_text())["tasks"]}
+    assert not (out / "eval_results").exists()
+    assert (
+        "eval_results/ not written: the submissions were scored on mini" in capsys.readouterr().out
+    )
 
 
 def test_a_rejected_submission_is_listed_and_fails_the_build(subs, tmp_path, capsys):
@@ -179,7 +188,7 @@ def test_a_rejected_submission_is_listed_and_fails_the_build(subs, tmp_path, cap
         text.replace('"prediction": 0', '"prediction": 5', 1)
     )
     assert main(["leaderboard", str(root), "--out", str(tmp_path / "b"), "--bootstrap", "0",
-                 "--no-progress"]) == 1  # fmt: skip
+                 "--no-progress", "--dataset", "mini"]) == 1  # fmt: skip
     data = json.loads((tmp_path / "b" / "leaderboard.json").read_text())
     assert [r["path"] for r in data["rejected"]] == [str(root / "fail")]
     assert sum(r["kind"] == "submission" for r in data["rows"]) == 1
@@ -232,13 +241,13 @@ def test_push_submission_dry_run_writes_exactly_what_the_pr_would_add(
     # Scored on mini, not a Hub dataset: refused unless asked for (its scores would be
     # published as the benchmark's).
     assert push.main([str(folder), "--dry-run", str(dry)]) == 2
-    assert "'mini'" in capsys.readouterr().err and not dry.exists()
+    assert "scored on mini (sha256-content:" in capsys.readouterr().err and not dry.exists()
     assert push.main([str(folder), "--dry-run", str(dry), "--allow-test-dataset"]) == 0
     written = {str(p.relative_to(dry)): p.read_bytes() for p in dry.rglob("*") if p.is_file()}
+    # No eval results: they would name a Hub dataset that was not what was scored (item 7).
     assert set(written) == {
         "submissions/baselines__random/v1/predictions.jsonl",
         "submissions/baselines__random/v1/metadata.yaml",
-        "eval_results/baselines__random.yaml",
     }
     assert (
         written["submissions/baselines__random/v1/predictions.jsonl"]
@@ -287,7 +296,7 @@ def test_the_page_sorts_in_a_real_browser_without_console_errors(subs, tmp_path)
     assert chromium, "this test needs Debian's chromium package (apt-get install chromium)"
     out = tmp_path / "board"
     args = ["leaderboard", str(subs[0] / "subs"), "--out", str(out), "--bootstrap", "50",
-            "--no-progress"]  # fmt: skip
+            "--no-progress", "--dataset", "mini"]  # fmt: skip
     assert main(args) == 0
     url = (out / "leaderboard.html").resolve().as_uri() + "#sort=micro_ba:asc"
     proc = subprocess.run(
@@ -305,3 +314,223 @@ def test_the_page_sorts_in_a_real_browser_without_console_errors(subs, tmp_path)
     assert micro == sorted(micro)  # the page re-ordered its rows: the file is in macro order
     written = json.loads((out / "leaderboard.json").read_text())["rows"]
     assert [r["micro_ba"] for r in written] != micro
+
+
+# --- one reference, never the submitter's word (issue 16, items 6-8) -----------------------------
+
+
+def _clone(subs, dest: Path) -> Path:
+    return Path(shutil.copytree(subs[0] / "subs" / "random", dest))
+
+
+def _rewrite_meta(folder: Path, **changes) -> dict:
+    meta = yaml.safe_load((folder / "metadata.yaml").read_text())
+    for key, value in changes.items():
+        target = meta
+        *parents, last = key.split(".")
+        for part in parents:
+            target = target[part]
+        target[last] = value
+    (folder / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    return meta
+
+
+def _board(root: Path, out: Path, *extra: str) -> tuple[int, dict]:
+    code = main(["leaderboard", str(root), "--out", str(out), "--bootstrap", "0", "--no-progress",
+                 *extra])  # fmt: skip
+    data = json.loads((out / "leaderboard.json").read_text()) if code != 2 else {}
+    return code, data
+
+
+def test_every_submission_is_scored_against_one_reference(subs, tmp_path, capsys):
+    """A submission that ships its own dataset (answers equal to its labels) ranked #1 with
+    1.000; now it is rejected, saying what it was made on, and every row names its dataset."""
+    from rowfactory import small_benchmark
+
+    from failbench_hf.build.emit import write_dataset
+    from failbench_hf.leaderboard import leaderboard_reference
+
+    root = tmp_path / "subs"
+    shutil.copytree(subs[0] / "subs", root)
+    cheat = _clone(subs, root / "cheat")
+    own = cheat / "ds"
+    write_dataset(small_benchmark(1), own)
+    ref = leaderboard_reference(str(own))
+    lines = [{"sample_id": sid, "prediction": ref.label_of[sid], "raw_output": "x"}
+             for sid in ref.expected]  # fmt: skip
+    (cheat / "predictions.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    _rewrite_meta(cheat, model="openai/gpt-5", **{"dataset.id": str(own),
+                  "dataset.fingerprint": ref.fingerprint, "dataset.n_samples": len(lines)})  # fmt: skip
+    # validate never opens a path a submission names; against its own data it is valid.
+    assert main(["validate", str(cheat)]) == 1
+    assert "a path in a submission is never opened" in capsys.readouterr().err
+    assert main(["validate", str(cheat), "--dataset", str(own)]) == 0
+    assert f"against dataset {own} (sha256-content:" in capsys.readouterr().out
+
+    code, data = _board(root, tmp_path / "b", "--dataset", "mini")
+    assert code == 1
+    assert [r["model"] for r in data["rows"] if r["kind"] == "submission"] == [
+        "baselines/random", "baselines/always-failure"]  # fmt: skip
+    ((rejected,),) = [[r for r in data["rejected"] if r["path"] == str(cheat)]]
+    assert rejected["problems"][0].endswith("not scored against it")
+    said = f"made on dataset {own} ({ref.fingerprint}, n = {len(lines)}), not on mini ("
+    assert any(said in p for p in rejected["problems"])
+    # Every row of every output states its dataset and n.
+    for row in data["rows"]:
+        assert row["dataset"] and row["n_samples"]
+    assert {r["dataset"] for r in data["rows"] if r["kind"] == "submission"} == {"mini"}
+    table = list(csv.DictReader(io.StringIO((tmp_path / "b" / "leaderboard.csv").read_text())))
+    assert all(t["dataset"] and t["n_samples"] for t in table)
+    assert {t["dataset"] for t in table} == {"mini", "metric-ai-lab/failbench (paper)"}
+    md = (tmp_path / "b" / "leaderboard.md").read_text()
+    assert "| baselines/random | submission | general | open | 350M | mini | 55 |" in md
+    assert (
+        "| Gemini 3 Flash | reported | general | closed |  | metric-ai-lab/failbench (paper) | 2197 |"
+        in md
+    )
+    page = (tmp_path / "b" / "leaderboard.html").read_text()
+    assert page.count('<td data-value="mini" class="text">mini</td>') == 2
+    # Without --dataset the reference is the benchmark, never each submission's own.
+    code, _ = _board(root, tmp_path / "c")
+    assert code == 2
+    assert "metric-ai-lab/failbench@main cannot be resolved" in capsys.readouterr().err
+
+
+def test_eval_results_name_the_hub_dataset_and_commit_scored(tmp_path):
+    from failbench_hf.leaderboard import Leaderboard, eval_results_target, write_eval_results
+
+    row = {
+        "kind": "submission",
+        "model": "org/m",
+        "macro_ba": 0.6,
+        "phail": 0.5,
+        "date": "2026-01-02",
+    }
+    commit = "a" * 40
+    hub = {"id": "org/bench", "revision": commit, "fingerprint": "f", "n_samples": 2197}
+    assert eval_results_target(hub) == ("org/bench", commit)
+    # A local build, mini, or a Hub id without a pinned commit: no eval results.
+    for d in ({**hub, "id": "mini"}, {**hub, "id": str(tmp_path)}, {**hub, "revision": "main"},
+              {**hub, "revision": None}):  # fmt: skip
+        assert eval_results_target(d) is None
+        files, why = write_eval_results(Leaderboard([row], [], {"reference": d}), tmp_path / "x")
+        assert [f.name for f in files] == ["eval.yaml"] and "eval_results/ not written" in why
+    files, why = write_eval_results(Leaderboard([row], [], {"reference": hub}), tmp_path / "y")
+    assert why is None
+    (entry, *_) = yaml.safe_load((tmp_path / "y" / "eval_results" / "org__m.yaml").read_text())
+    assert entry["dataset"]["id"] == "org/bench" and entry["dataset"]["revision"] == commit
+
+
+HOSTILE = {
+    "dataset-id-list": lambda f: _rewrite_meta(f, **{"dataset.id": ["mini", "x/y"]}),
+    "dataset-id-root": lambda f: _rewrite_meta(f, **{"dataset.id": "/"}),
+    "params-huge": lambda f: _rewrite_meta(f, params="9" * 400 + "B"),
+    "params-int-huge": lambda f: (f / "metadata.yaml").write_text(
+        (f / "metadata.yaml").read_text().replace("params: 350000000", "params: " + "9" * 5000)),
+    "prediction-5000-digits": lambda f: (f / "predictions.jsonl").write_text(
+        (f / "predictions.jsonl").read_text().replace('"prediction": 0', '"prediction": ' + "9" * 5000, 1)),
+    "metadata-fifo": lambda f: ((f / "metadata.yaml").unlink(), os.mkfifo(f / "metadata.yaml")),
+    "metadata-dev-zero": lambda f: ((f / "metadata.yaml").unlink(), (f / "metadata.yaml").symlink_to("/dev/zero")),
+    "predictions-dev-zero": lambda f: ((f / "predictions.jsonl").unlink(), (f / "predictions.jsonl").symlink_to("/dev/zero")),
+    "predictions-fifo": lambda f: ((f / "predictions.jsonl").unlink(), os.mkfifo(f / "predictions.jsonl")),
+}  # fmt: skip
+
+
+def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    # A subprocess with a bound: on a FIFO the old code blocked forever.
+    return subprocess.run([sys.executable, "-m", "failbench_hf.cli", *args], capture_output=True,
+                          text=True, timeout=timeout, env={**os.environ, "PYTHONPATH": str(REPO)})  # fmt: skip
+
+
+def test_hostile_submissions_are_rejected_in_one_line_and_the_others_scored(subs, tmp_path):
+    root = tmp_path / "subs"
+    shutil.copytree(subs[0] / "subs", root)
+    for name, spoil in HOSTILE.items():
+        spoil(_clone(subs, root / name))
+    (root / "loop").symlink_to("/")  # a link to / is not walked
+    out = tmp_path / "b"
+    proc = _cli("leaderboard", str(root), "--out", str(out), "--bootstrap", "0", "--no-progress",
+                "--dataset", "mini")  # fmt: skip
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    data = json.loads((out / "leaderboard.json").read_text())
+    assert sorted(r["model"] for r in data["rows"] if r["kind"] == "submission") == [
+        "baselines/always-failure", "baselines/random"]  # fmt: skip
+    reasons = {Path(r["path"]).name: r["problems"] for r in data["rejected"]}
+    assert set(reasons) == set(HOSTILE)
+    for name, problems in reasons.items():
+        line = next(
+            ln for ln in proc.stderr.splitlines() if ln.startswith(f"rejected {root / name}:")
+        )
+        assert len(line) < 400, line  # one line, a 5,000-digit value shortened
+        assert all(UNREADABLE not in p for p in problems), problems
+    assert "not a regular file" in reasons["metadata-fifo"][0]
+    assert "symbolic link" in reasons["metadata-dev-zero"][0]
+    assert any(
+        "prediction" in p or "not valid JSON" in p for p in reasons["prediction-5000-digits"]
+    )
+    assert any("params" in p for p in reasons["params-huge"] + reasons["params-int-huge"])
+    # validate on each one alone: a message, bounded in time, no traceback.
+    for name in HOSTILE:
+        proc = _cli("validate", str(root / name), timeout=120)
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr, (name, proc.stderr[-2000:])
+
+
+SUBMISSION_SEED = 20261216
+MUTATIONS = 60
+# The values a hand-edited or hostile metadata.yaml holds; each replaces one value.
+META_VALUES = (None, True, -1, 0, 10**30, 1e308, "", "/", "..", "../../etc", ["mini", "x/y"],
+               {"id": "mini"}, "9" * 400 + "B", "x" * 5000, "mini", "a/b", "2026-13-45",
+               "sha256-content:0:1")  # fmt: skip
+LINE_VALUES = (None, True, 2, -2, 10**30, 1.5, "0", [0], {"a": 1}, "", "x" * 5000)
+
+
+def test_seeded_submission_fuzz_only_gives_problems(subs, tmp_path):
+    """Seeded mutations of one value of a submission (metadata field or prediction line): the
+    validator names a problem or accepts it, never raises, never falls to the board's guard."""
+    import random
+
+    from failbench_hf.leaderboard import leaderboard_reference
+
+    rng = random.Random(SUBMISSION_SEED)
+    reference = leaderboard_reference("mini")
+    base = subs[0] / "subs" / "random"
+    meta = yaml.safe_load((base / "metadata.yaml").read_text())
+    lines = [json.loads(x) for x in (base / "predictions.jsonl").read_text().splitlines()]
+
+    def paths(value, prefix=()):
+        if isinstance(value, dict):
+            for k, v in value.items():
+                yield from paths(v, (*prefix, k))
+        yield prefix
+
+    meta_paths = [p for p in paths(meta) if p]
+    failures = []
+    for i in range(MUTATIONS):
+        folder = tmp_path / f"m{i}"
+        folder.mkdir()
+        m, ls = json.loads(json.dumps(meta)), [dict(x) for x in lines]
+        if rng.random() < 0.5:
+            path = rng.choice(meta_paths)
+            target = m
+            for part in path[:-1]:
+                target = target[part]
+            what = (path, rng.choice(META_VALUES))
+            target[path[-1]] = what[1]
+        else:
+            line = rng.choice(ls)
+            key = rng.choice(["sample_id", "prediction", "raw_output", "label"])
+            what = (key, rng.choice(LINE_VALUES))
+            line[key] = what[1]
+        (folder / "metadata.yaml").write_text(yaml.safe_dump(m))
+        (folder / "predictions.jsonl").write_text("".join(json.dumps(x) + "\n" for x in ls))
+        try:
+            v = validate_submission(folder, reference=reference)
+            v_self = validate_submission(folder)  # the metadata's own dataset.id
+        except Exception as exc:  # noqa: BLE001 - what the fuzz looks for
+            failures.append(f"{what!r}"[:200] + f": {type(exc).__name__}: {exc}"[:300])
+            continue
+        for problem in v.problems + v_self.problems:
+            if "\n" in problem:  # (labels.read_answers echoes a long value whole: one line)
+                failures.append(f"{what!r}"[:200] + f": a multi-line problem: {problem[:200]!r}")
+    assert not failures, "\n".join(failures)

@@ -3,12 +3,13 @@
     python upload_scripts/push_submission.py SUBMISSION_DIR [--repo ORG/RESULTS] [--dry-run OUT]
 
 The submission is validated first (``failbench validate``); an invalid one is never uploaded,
-nor one scored on a dataset that is not on the Hub (``mini``, a local build) unless
-``--allow-test-dataset`` is given.
+nor one scored on a dataset that is not a Hub dataset at a pinned commit (``mini``, a local
+build) unless ``--allow-test-dataset`` is given, and then without eval results: the rule of
+``failbench leaderboard``'s ``eval_results/`` (``leaderboard.eval_results_target``).
 The PR adds ``submissions/<org>__<name>/<revision or "main">/`` with ``predictions.jsonl`` and
 ``metadata.yaml``, plus ``eval_results/<org>__<name>.yaml``: the submission's scores in the
-Hub's ``.eval_results`` form (scored here against the dataset's labels), ready for a PR to the
-model's own repo. ``--dry-run OUT`` writes exactly those files, at those paths, under OUT and
+Hub's ``.eval_results`` form (scored here against the dataset's labels), naming the dataset
+and the commit scored, ready for a PR to the model's own repo. ``--dry-run OUT`` writes exactly those files, at those paths, under OUT and
 uploads nothing. The token comes from the environment (``HF_TOKEN``) or ``hf auth login``; it
 is never taken on the command line, printed or written.
 """
@@ -22,18 +23,19 @@ from pathlib import Path
 DEFAULT_RESULTS_REPO = "metric-ai-lab/failbench-results"
 
 
-def plan(
-    folder: Path, dataset: str | None, hub_dataset: str, allow_test_dataset: bool = False
-) -> dict[str, bytes]:
+def plan(folder: Path, dataset: str | None, allow_test_dataset: bool = False) -> dict[str, bytes]:
     """``{path_in_repo: bytes}`` of what the PR adds; raises SubmissionError when invalid, or
-    when it was scored on a dataset that is not on the Hub (unless ``allow_test_dataset``)."""
-    from failbench_hf.commands.leaderboard import is_hub_id
+    when it was scored on a dataset that is not a Hub dataset at a pinned commit (unless
+    ``allow_test_dataset``: then the PR carries no eval results, only the submission)."""
     from failbench_hf.leaderboard import (
         METADATA_FILE,
         PREDICTIONS_FILE,
         SubmissionError,
+        describe_dataset,
         eval_result_entries,
+        eval_results_target,
         eval_results_yaml,
+        reference_summary,
         score_submission,
         slug,
         validate_submission,
@@ -46,25 +48,25 @@ def plan(
             + "\n  ".join(validation.problems)
         )
     meta = validation.metadata
-    scored_on = dataset or (meta.get("dataset") or {}).get("id")
-    if not allow_test_dataset and not is_hub_id(scored_on):
-        # The eval results name the benchmark's Hub dataset: a score on the 55-sample mini
-        # set or a local build would be published as a score on the benchmark.
+    scored_on = reference_summary(validation.reference)
+    # The leaderboard's rule: eval results name a Hub dataset at its commit, or are not made.
+    target = eval_results_target(scored_on)
+    if target is None and not allow_test_dataset:
         raise SubmissionError(
-            f"{folder}: scored on dataset {scored_on!r}, not a Hub dataset: its scores would be"
-            f" published as {hub_dataset}'s; run on the benchmark's dataset"
-            " (--allow-test-dataset to try the upload path with it anyway)"
+            f"{folder}: scored on {describe_dataset(scored_on)}, not a Hub dataset at a pinned"
+            " revision: its eval results would name a dataset that was not scored; run on the"
+            " benchmark's dataset (--allow-test-dataset to try the upload path without them)"
         )
-    row = score_submission(validation, bootstrap=0)
     base = f"submissions/{slug(meta['model'])}/{meta.get('revision') or 'main'}"
-    entries = eval_result_entries(
-        row, hub_dataset, dataset_revision=(meta.get("dataset") or {}).get("revision")
-    )
-    return {
+    files = {
         f"{base}/{PREDICTIONS_FILE}": (folder / PREDICTIONS_FILE).read_bytes(),
         f"{base}/{METADATA_FILE}": (folder / METADATA_FILE).read_bytes(),
-        f"eval_results/{slug(meta['model'])}.yaml": eval_results_yaml(entries).encode("utf-8"),
     }
+    if target is not None:
+        row = score_submission(validation, bootstrap=0)
+        entries = eval_result_entries(row, target[0], dataset_revision=target[1])
+        files[f"eval_results/{slug(meta['model'])}.yaml"] = eval_results_yaml(entries).encode()
+    return files
 
 
 def write_dry_run(files: dict[str, bytes], out: Path) -> list[Path]:
@@ -103,33 +105,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repo", default=DEFAULT_RESULTS_REPO, help="the results dataset repo")
     parser.add_argument("--dataset", default=None, help="validate against this dataset")
     parser.add_argument(
-        "--hub-dataset",
-        default=None,
-        help="the benchmark's Hub dataset id in the eval results (default: metric-ai-lab/failbench)",
-    )
-    parser.add_argument(
         "--allow-test-dataset",
         action="store_true",
         help="accept a submission scored on a dataset not on the Hub (mini, a local build),"
-        " to try the upload path; its results would be published under --hub-dataset",
+        " to try the upload path; the PR then carries no eval results",
     )
     parser.add_argument(
         "--dry-run", default=None, metavar="OUT", help="write the files under OUT, upload nothing"
     )
     args = parser.parse_args(argv)
 
-    from failbench_hf.hub import DEFAULT_DATASET_REPO
     from failbench_hf.labels import JoinError
     from failbench_hf.leaderboard import SubmissionError
 
     folder = Path(args.folder)
     try:
-        files = plan(
-            folder,
-            args.dataset,
-            args.hub_dataset or DEFAULT_DATASET_REPO,
-            allow_test_dataset=args.allow_test_dataset,
-        )
+        files = plan(folder, args.dataset, allow_test_dataset=args.allow_test_dataset)
     except (FileNotFoundError, JoinError, SubmissionError) as exc:
         print(f"push_submission: {exc}", file=sys.stderr)
         return 2

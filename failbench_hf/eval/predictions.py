@@ -139,6 +139,8 @@ def parse_object(raw: bytes, where: str) -> dict[str, Any]:
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         why = exc.msg if isinstance(exc, json.JSONDecodeError) else "not UTF-8"
         raise PredictionsFormatError(f"{where}: not valid JSON ({why})") from exc
+    except ValueError as exc:  # an integer of more digits than Python converts (5,000 nines)
+        raise PredictionsFormatError(f"{where}: not valid JSON ({str(exc)[:80]})") from exc
     except RecursionError:
         raise PredictionsFormatError(f"{where}: nested too deeply") from None
     if not isinstance(data, dict):
