@@ -3,8 +3,10 @@
 The dataset folder that ``failbench build`` writes is already the Hub layout (parquet shards with
 embedded media and a card whose YAML declares the configs), so pushing it is one
 ``upload_folder``. The metric is staged first: the repository links ``scoring.py`` and
-``subsets.py`` into ``metrics/failbench_ba/`` so the package and the metric share one
-implementation; the Space needs real files, plus the ``app.py`` that evaluate's Spaces run.
+``subsets.py`` and ``tables.py`` into ``metrics/failbench_ba/`` so the package and the metric
+share one implementation; the Space needs real files. Its ``app.py`` (in the folder, a gradio
+app on the card's ``sdk_version``) scores a predictions file against the dataset's labels or
+pasted columns, and shows ``failbench score``'s tables.
 
 The token comes from the environment (``HF_TOKEN``) or the user's ``hf auth login``; it is never
 printed or written anywhere.
@@ -30,13 +32,6 @@ from .resources import metric_path
 
 DEFAULT_DATASET_REPO = "metric-ai-lab/failbench"
 DEFAULT_METRIC_REPO = "metric-ai-lab/failbench_ba"
-
-_APP_PY = """import evaluate
-from evaluate.utils import launch_gradio_widget
-
-module = evaluate.load({repo_id})
-launch_gradio_widget(module)
-"""
 
 
 class PublishError(RuntimeError):
@@ -147,7 +142,8 @@ def _is_staged(folder: Path) -> bool:
 
 
 def stage_metric(out_dir: str | Path, repo_id: str = DEFAULT_METRIC_REPO) -> Path:
-    """Copy the metric module into ``out_dir`` as a Space: links resolved, ``app.py`` added.
+    """Copy the metric folder into ``out_dir`` as a Space: links resolved (``app.py`` is one of
+    its files), plus a marker naming ``repo_id``.
 
     ``out_dir`` may exist only as an empty folder or as a folder this function made before
     (it holds :data:`STAGED_MARKER`); anything else is refused, never deleted. The folder is
@@ -168,8 +164,6 @@ def stage_metric(out_dir: str | Path, repo_id: str = DEFAULT_METRIC_REPO) -> Pat
         shutil.copytree(
             metric_path(), tmp, symlinks=False, ignore=shutil.ignore_patterns("__pycache__")
         )
-        # json.dumps: the id (already validated) goes in as a proper Python string literal.
-        (tmp / "app.py").write_text(_APP_PY.format(repo_id=json.dumps(repo_id)), encoding="utf-8")
         (tmp / STAGED_MARKER).write_text(
             json.dumps({"staged_by": "failbench_hf.hub.stage_metric", "repo": repo_id}) + "\n",
             encoding="utf-8",

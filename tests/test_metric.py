@@ -80,3 +80,25 @@ def test_module_runs_without_the_package(tmp_path):
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=tmp_path
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_words_are_accepted_and_anything_else_says_what_is_expected(metric):
+    """compute(predictions=["success"], references=["failure"]) died with int()'s ValueError."""
+    words = metric.compute(
+        predictions=["success", "failure", "invalid", "Success"],
+        references=["failure", "success", "success", "success"],
+        subsets=["phail"] * 4,
+    )
+    assert words == score([1, 0, -1, 1], [0, 1, 1, 1], ["phail"] * 4)
+    assert metric.compute(predictions=["success"], references=["failure"], subsets=["phail"]) == (
+        score([1], [0], ["phail"])
+    )
+    with pytest.raises(ValueError, match=r"predictions\[1\] = 'maybe': expected 0 / 'failure'"):
+        metric.compute(
+            predictions=["failure", "maybe"], references=["0", "1"], subsets=["phail"] * 2
+        )
+    with pytest.raises(ValueError, match=r"references\[0\] = 'invalid': expected 0 / 'failure'"):
+        metric.compute(predictions=["failure"], references=["invalid"], subsets=["phail"])
+    # Words for one column and numbers for the other: evaluate names the two formats it takes.
+    with pytest.raises(ValueError, match="Feature option 1: .*Value\\('string'\\)"):
+        metric.compute(predictions=["failure"], references=[0], subsets=["phail"])

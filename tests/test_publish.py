@@ -1,7 +1,8 @@
 """The upload scripts check before they touch anything: repo ids, staging folders, dataset files.
 
-Also the metric Space itself: its widget is built from the staged folder by the Space's own
-gradio (the card's sdk_version) in the second venv `.ci/run` makes, and computes through it.
+Also the metric Space itself: its real server is started from the staged folder by the Space's
+own Python (gradio at the card's sdk_version, the second venv `.ci/run` makes) and the real
+gradio_client computes through it.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def test_stage_only_replaces_only_a_folder_it_staged(tmp_path):
     (staged / "leftover.txt").write_text("x")
     assert _script("push_metric.py", "--stage-only", str(staged), "--repo", "a/b").returncode == 0
     assert not (staged / "leftover.txt").exists() and (staged / STAGED_MARKER).is_file()
-    assert 'evaluate.load("a/b")' in (staged / "app.py").read_text()
+    assert json.loads((staged / STAGED_MARKER).read_text())["repo"] == "a/b"
     # A plain file in the way is refused too.
     (tmp_path / "f").write_text("")
     with pytest.raises(PublishError, match="not a folder"):
@@ -70,7 +71,7 @@ def test_stage_only_replaces_only_a_folder_it_staged(tmp_path):
 @pytest.mark.parametrize(
     "bad", ['x/y"); import os; os.system("id")  #', "no-slash", "a/b/c", "a/b\nc", "a/ b"]
 )
-def test_repo_is_validated_before_it_reaches_app_py(tmp_path, bad):
+def test_repo_is_validated_before_anything_is_staged(tmp_path, bad):
     proc = _script("push_metric.py", "--stage-only", str(tmp_path / "s"), "--repo", bad)
     assert proc.returncode == 2 and "--repo" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "s").exists()
@@ -80,10 +81,11 @@ def test_push_metric_dry_run_lists_the_space_without_network(tmp_path):
     proc = _script("push_metric.py", "--dry-run", "--repo", "someone/failbench_ba")
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert lines[-1] == "6 files would go to spaces/someone/failbench_ba"
+    assert lines[-1] == "7 files would go to spaces/someone/failbench_ba"
     assert sorted(lines[:-1]) == sorted(
-        ["README.md", "app.py", "failbench_ba.py", "requirements.txt", "scoring.py", "subsets.py"]
-    )
+        ["README.md", "app.py", "failbench_ba.py", "requirements.txt", "scoring.py", "subsets.py",
+         "tables.py"]
+    )  # fmt: skip
 
 
 # --- push_dataset --------------------------------------------------------------------------------
@@ -146,32 +148,122 @@ def _space_python() -> str | None:
     return python
 
 
-def test_space_widget_builds_and_computes_with_the_cards_gradio(tmp_path):
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _get(url: str) -> int | None:
+    import urllib.error
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(url, timeout=5) as response:
+            return response.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+    except OSError:
+        return None
+
+
+# A bound on how long the Space's server may take to answer (it imports gradio on a shared
+# 2-core machine); never a timing assertion, only the point where the test gives up.
+SERVER_BOUND_S = 300
+
+
+def test_the_staged_space_serves_and_computes_failbench_scores_numbers(tmp_path, capsys):
+    """The real server, started from the staged folder in the Space's own environment (gradio
+    at the card's sdk_version), answers GET / with 200, and the real gradio_client computes
+    through it exactly what `failbench score` gives for the same predictions."""
+    import signal
+    import time
+
+    from minirun import make_run
+
+    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.cli import main
+    from failbench_hf.labels import join_path, score_joined
+    from failbench_hf.scoring import score
+
     python = _space_python()
     card = (REPO / "metrics" / "failbench_ba" / "README.md").read_text()
     sdk_version = re.search(r"^sdk_version: (\S+)$", card, re.M).group(1)
+    run = make_run(tmp_path / "run", "random")
     staged = stage_metric(tmp_path / "failbench_ba", "someone/failbench_ba")
-    proc = subprocess.run(
-        [
-            python,
-            str(REPO / "tests" / "space" / "widget_check.py"),
-            str(staged),
-            str(tmp_path / "c"),
-        ],
-        capture_output=True,
-        text=True,
-        cwd=tmp_path,
-        env={**os.environ, "PYTHONPATH": "", "GRADIO_ANALYTICS_ENABLED": "False"},
-        timeout=300,
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    port = _free_port()
+    log = (tmp_path / "server.log").open("wb")
+    env = {**os.environ, "PYTHONPATH": "", "GRADIO_ANALYTICS_ENABLED": "False",
+           "HF_HUB_OFFLINE": "1", "GRADIO_TEMP_DIR": str(tmp_path / "gradio")}  # fmt: skip
+    server = subprocess.Popen(
+        [python, "app.py", "--reference", str(ensure_mini_dataset()), "--host", "127.0.0.1",
+         "--port", str(port)],
+        cwd=staged, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}/"
+    try:
+        deadline = time.monotonic() + SERVER_BOUND_S
+        status = None
+        while time.monotonic() < deadline and server.poll() is None:
+            status = _get(url)
+            if status is not None:
+                break
+            time.sleep(1)
+        server_log = (tmp_path / "server.log").read_text(errors="replace")[-3000:]
+        assert status == 200, f"GET / gave {status}; the server said:\n{server_log}"
+        columns = tmp_path / "columns.json"
+        joined = join_path(run)
+        rows = joined.rows()
+        columns.write_text(
+            json.dumps(
+                {
+                    # words and numbers, as users paste them
+                    "predictions": [["invalid", "failure", "success"][r.prediction + 1]
+                                    for r in rows],
+                    "references": [r.label for r in rows],
+                    "subsets": [r.subset for r in rows],
+                }
+            )
+        )  # fmt: skip
+        proc = subprocess.run(
+            [python, str(REPO / "tests" / "space" / "client_check.py"), url,
+             str(run / "predictions.jsonl"), str(columns)],
+            capture_output=True, text=True, env=env, timeout=SERVER_BOUND_S, cwd=tmp_path,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-3000:]
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        try:
+            server.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait()
+        log.close()
     got = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert got["gradio"] == sdk_version
-    assert got["title"] == "Metric: failbench_ba"
-    # 3 robofac rows (one wrong) and a reflect row, typed into the widget's table.
-    assert got["result"]["ba_robofac"] == 0.75
-    assert got["result"]["failure_recall_reflect"] == 1.0
-    assert got["result"]["n_samples"] == 4
+    version = subprocess.run([python, "-c", "import gradio; print(gradio.__version__)"],
+                             capture_output=True, text=True, env=env).stdout.strip()  # fmt: skip
+    assert version == sdk_version
+    # Exactly failbench score's numbers, its tables too (from the header to the counts line).
+    assert got["file"]["results"] == score_joined(joined)
+    assert got["bootstrap"]["results"] == score_joined(
+        joined, invalid="exclude", bootstrap=200, seed=0
+    )
+    capsys.readouterr()
+    assert main(["score", str(run)]) == 0
+    printed = capsys.readouterr().out.splitlines()
+    mine = got["file"]["table"].splitlines()
+    assert printed[1 : 1 + len(mine) - 2] == mine[1:-1]
+    assert (
+        mine[-1] == f"scored {joined.n_scored} samples: {', '.join(sorted(joined.subsets_present))}"
+    )
+    # The columns tab: the metric on the pasted references, headed as such.
+    assert got["columns"]["results"] == score(
+        [r.prediction for r in rows], [r.label for r in rows], [r.subset for r in rows]
+    )
+    assert got["columns"]["table"].startswith("failbench_ba on the references given")
+    assert "predictions[1] = 'maybe': expected 0 / 'failure'" in got["bad"]
 
 
 @pytest.mark.parametrize(

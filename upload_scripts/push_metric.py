@@ -1,9 +1,9 @@
-"""Upload the failbench_ba metric to the Hub as an evaluate Space (gradio widget).
+"""Upload the failbench_ba metric to the Hub as an evaluate Space (its gradio app.py).
 
     python upload_scripts/push_metric.py --repo metric-ai-lab/failbench_ba [--dry-run | --stage-only DIR]
 
 --dry-run stages the Space in a temporary folder and lists what would be uploaded, without
-network. --stage-only DIR writes the Space folder (links resolved, app.py added) without
+network. --stage-only DIR writes the Space folder (links resolved) without
 uploading; DIR must be new, empty, or a folder this script staged before (it is replaced).
 The token comes from HF_TOKEN or `hf auth login`.
 """

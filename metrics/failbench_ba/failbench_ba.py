@@ -4,6 +4,9 @@ The scoring rules live in ``scoring.py`` and the subset registry in ``subsets.py
 file; both are the ``failbench_hf`` package's own modules (linked in the repository, copied when
 the metric is pushed to the Hub), so ``evaluate.load`` and ``failbench_hf.scoring.score`` give the
 same numbers. Needs only evaluate and numpy.
+
+Answers and labels are given as numbers (0 failure, 1 success, -1 invalid) or as the words
+(``"failure"``, ``"success"``, ``"invalid"``); anything else is refused with what is expected.
 """
 
 import datasets
@@ -34,8 +37,9 @@ of -1 (the answer could not be parsed) is invalid: it counts as wrong unless inv
 
 _KWARGS_DESCRIPTION = """
 Args:
-    predictions (list of int): 0 = failure, 1 = success, -1 = invalid (unparseable answer).
-    references (list of int): 0 = failure, 1 = success.
+    predictions (list of int or str): 0 = failure, 1 = success, -1 = invalid (unparseable
+        answer); or the words "failure", "success", "invalid".
+    references (list of int or str): 0 = failure, 1 = success; or "failure", "success".
     subsets (list of str): the FailBench subset of each sample, e.g. "phail".
     invalid (str, optional): "wrong" (default) counts an invalid prediction as an error;
         "exclude" drops it first (the paper's "samples the model answered") and reports
@@ -59,6 +63,41 @@ Examples:
 """
 
 
+#: The words a prediction or a label may be given as, and the number each one is scored as.
+WORDS = {"failure": 0, "success": 1, "invalid": -1}
+_EXPECTED = {
+    "predictions": "0 / 'failure', 1 / 'success' or -1 / 'invalid'",
+    "references": "0 / 'failure' or 1 / 'success'",
+}
+
+
+def as_numbers(values, name: str) -> list:
+    """Numbers as given; the words (and digit strings such as "1") as their numbers; anything
+    else a ValueError that names the position and what is expected."""
+    out = []
+    for i, value in enumerate(values):
+        if isinstance(value, str):
+            text = value.strip().lower()
+            if text in WORDS and not (name == "references" and text == "invalid"):
+                value = WORDS[text]
+            elif text.lstrip("-").isdigit() and len(text) < 4:
+                value = int(text)
+            else:
+                raise ValueError(f"{name}[{i}] = {value[:40]!r}: expected {_EXPECTED[name]}")
+        out.append(value)
+    return out
+
+
+def _features(kind: str) -> datasets.Features:
+    return datasets.Features(
+        {
+            "predictions": datasets.Value(kind),
+            "references": datasets.Value(kind),
+            "subsets": datasets.Value("string"),
+        }
+    )
+
+
 @evaluate.utils.file_utils.add_start_docstrings(_DESCRIPTION, _KWARGS_DESCRIPTION)
 class FailbenchBA(evaluate.Metric):
     """FailBench balanced accuracy (per subset, macro, micro, real and sim macros)."""
@@ -69,13 +108,8 @@ class FailbenchBA(evaluate.Metric):
             description=_DESCRIPTION,
             citation=_CITATION,
             inputs_description=_KWARGS_DESCRIPTION,
-            features=datasets.Features(
-                {
-                    "predictions": datasets.Value("int32"),
-                    "references": datasets.Value("int32"),
-                    "subsets": datasets.Value("string"),
-                }
-            ),
+            # Numbers first; words ("success") are the second format evaluate tries.
+            features=[_features("int32"), _features("string")],
             homepage="https://metric-ai-lab.github.io/failbench/",
             reference_urls=["https://metric-ai-lab.github.io/failbench/"],
         )
@@ -91,8 +125,8 @@ class FailbenchBA(evaluate.Metric):
         confidence=0.95,
     ):
         return score(
-            predictions,
-            references,
+            as_numbers(predictions, "predictions"),
+            as_numbers(references, "references"),
             subsets,
             invalid=invalid,
             bootstrap=bootstrap,
