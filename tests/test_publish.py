@@ -286,3 +286,35 @@ def test_an_os_error_is_a_message_not_a_traceback(tmp_path, script, args):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.startswith(script.removesuffix(".py") + ": ")
     assert "Traceback" not in proc.stderr
+
+
+# --- the dataset card's decoding instructions ----------------------------------------------------
+
+
+def test_the_cards_decoding_snippet_runs_on_a_build():
+    """The card's code, run as written on the mini build (the Hub id swapped for its folder):
+    datasets casts the videos to a decoding Video(), and PyAV decodes the stored bytes. The
+    torchcodec decoders are checked where torchcodec is installed; without it, datasets says
+    so by name."""
+    import importlib.util
+
+    from failbench_hf.build.mini import ensure_mini_dataset
+
+    card = (REPO / "dataset_card" / "README.md").read_text()
+    snippet = re.search(r"To decode,.*?```python\n(.*?)```", card, re.S).group(1)
+    code = snippet.replace('"metric-ai-lab/failbench"', repr(str(ensure_mini_dataset())))
+    has_torchcodec = importlib.util.find_spec("torchcodec") is not None
+    namespace: dict = {}
+    if has_torchcodec:
+        exec(compile(code, "card", "exec"), namespace)
+        assert tuple(namespace["clip"][0].shape)[0] == 3
+    else:
+        decoder_line = next(ln for ln in code.splitlines() if ln.startswith("clip = "))
+        exec(compile(code.replace(decoder_line, ""), "card", "exec"), namespace)
+        with pytest.raises(ImportError, match="torchcodec"):
+            namespace["decoding"][0]["videos"][0]
+    import datasets
+
+    assert namespace["decoding"].features["videos"] == datasets.List(datasets.Video())
+    frames = namespace["frames"]
+    assert frames and frames[0].ndim == 3 and frames[0].shape[2] == 3
