@@ -27,9 +27,10 @@ def test_staged_metric_space_is_self_contained(tmp_path):
         "requirements.txt",
         "scoring.py",
         "subsets.py",
+        "tables.py",
     ]
     assert not any(p.is_symlink() for p in staged.iterdir())
-    assert 'evaluate.load("someone/failbench_ba")' in (staged / "app.py").read_text()
+    assert '"repo": "someone/failbench_ba"' in (staged / ".failbench-space").read_text()
     code = (
         "import sys, evaluate\n"
         "sys.modules['failbench_hf'] = None\n"
