@@ -318,3 +318,39 @@ def test_the_cards_decoding_snippet_runs_on_a_build():
     assert namespace["decoding"].features["videos"] == datasets.List(datasets.Video())
     frames = namespace["frames"]
     assert frames and frames[0].ndim == 3 and frames[0].shape[2] == 3
+
+
+def test_the_space_reads_a_hub_reference_pinned_to_its_commit(tmp_path):
+    """The Space's default reference is a Hub dataset: read from a loopback Hub
+    (tests/hubserver.py) through the Space's own huggingface_hub, in the Space's venv, it
+    gives the dataset's ids, subsets and labels, named with the commit main pointed at."""
+    from hubserver import FakeHub
+
+    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.leaderboard import leaderboard_reference
+
+    python = _space_python()
+    staged = stage_metric(tmp_path / "failbench_ba", "someone/failbench_ba")
+    code = (
+        "import json, sys\n"
+        f"sys.path.insert(0, {str(staged)!r})\n"
+        "import app\n"
+        "ref = app.load_reference('owner/bench')\n"
+        "print(json.dumps({'name': ref.name, 'ids': ref.sample_ids, 'labels': ref.label_of,"
+        " 'subsets': ref.subset_of}))\n"
+    )
+    with FakeHub() as hub:
+        sha = hub.repo("owner/bench").commit_tree(ensure_mini_dataset())
+        env = {**os.environ, "PYTHONPATH": "", "HF_ENDPOINT": hub.endpoint,
+               "HF_HUB_OFFLINE": "0", "HF_HUB_CACHE": str(tmp_path / "hf"),
+               "HF_HUB_DISABLE_XET": "1", "GRADIO_ANALYTICS_ENABLED": "False"}  # fmt: skip
+        proc = subprocess.run(
+            [python, "-c", code], capture_output=True, text=True, env=env, timeout=300,
+            cwd=tmp_path,
+        )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    mini = leaderboard_reference("mini")
+    assert got["name"] == f"owner/bench@{sha}"
+    assert sorted(got["ids"]) == sorted(mini.label_of)
+    assert got["labels"] == mini.label_of and got["subsets"] == mini.subset_of

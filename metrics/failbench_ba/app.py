@@ -18,13 +18,15 @@ as ``failbench_hf.scoring``) and shown as the tables ``failbench score`` prints:
 The reference dataset is ``--reference`` or ``FAILBENCH_REFERENCE`` (a Space variable), default
 the benchmark ``metric-ai-lab/failbench``: a Hub id (pinned to the commit ``--revision`` /
 ``FAILBENCH_REVISION``, default ``main``, points at), a local dataset folder, or ``mini`` when
-the failbench-hf package is installed. Only its ``sample_id``, ``subset`` and ``label`` columns
-are read (the parquet column chunks, never the media), once, on the first request.
+the failbench-hf package is installed. Its test shards are fetched once (the Hugging Face cache
+keeps them) and only their ``sample_id``, ``subset`` and ``label`` columns are read, on the first
+request.
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import functools
 import importlib
 import json
@@ -71,22 +73,30 @@ class ReferenceIndex:
     label_of: dict[str, int]
 
 
-def _parquet_files(spec: str, revision: str | None) -> tuple[str, list[str], object | None]:
-    """``(name as shown, parquet files of the test split, filesystem or None)``."""
+def _is_test_shard(name: str) -> bool:
+    parts = name.split("/")
+    return len(parts) == 3 and parts[0] == "data" and fnmatch.fnmatch(parts[2], "test-*.parquet")
+
+
+def _parquet_files(spec: str, revision: str | None) -> tuple[str, list[str]]:
+    """``(name as shown, local parquet files of the test split)``. A Hub dataset is pinned to
+    the commit ``revision`` (default ``main``) points at; its shards are downloaded once into
+    the Hugging Face cache."""
     if spec == "mini":
         from failbench_hf.build.mini import ensure_mini_dataset  # only from a checkout
 
         spec = str(ensure_mini_dataset())
     folder = Path(spec).expanduser()
     if folder.is_dir():
-        files = sorted(str(p) for p in folder.glob("data/*/test-*.parquet"))
-        return str(folder), files, None
-    from huggingface_hub import HfApi, HfFileSystem
+        files = sorted(str(p) for p in folder.glob("data/*/*.parquet") if _is_test_shard(
+            p.relative_to(folder).as_posix()))  # fmt: skip
+        return str(folder), files
+    from huggingface_hub import HfApi, hf_hub_download
 
-    commit = HfApi().dataset_info(spec, revision=revision or "main").sha
-    fs = HfFileSystem()
-    files = sorted(fs.glob(f"datasets/{spec}@{commit}/data/*/test-*.parquet"))
-    return f"{spec}@{commit}", files, fs
+    info = HfApi().dataset_info(spec, revision=revision or "main")
+    names = sorted(s.rfilename for s in info.siblings or [] if _is_test_shard(s.rfilename))
+    files = [hf_hub_download(spec, name, repo_type="dataset", revision=info.sha) for name in names]
+    return f"{spec}@{info.sha}", files
 
 
 @functools.lru_cache(maxsize=4)
@@ -95,12 +105,12 @@ def load_reference(spec: str, revision: str | None = None) -> ReferenceIndex:
     import pyarrow.parquet as pq
 
     try:
-        name, files, fs = _parquet_files(spec, revision)
+        name, files = _parquet_files(spec, revision)
         if not files:
             raise ValueError("no data/<subset>/test-*.parquet files")
         ids, subset_of, label_of = [], {}, {}
         for f in files:
-            table = pq.read_table(f, columns=list(INDEX_COLUMNS), filesystem=fs).to_pydict()
+            table = pq.read_table(f, columns=list(INDEX_COLUMNS)).to_pydict()
             for sid, subset, label in zip(*(table[c] for c in INDEX_COLUMNS), strict=True):
                 if sid in subset_of:
                     raise ValueError(f"sample_id {sid!r} appears twice")
