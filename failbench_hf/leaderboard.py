@@ -234,7 +234,10 @@ def make_submission(
     if context is None:
         raise SubmissionError(f"{folder}: not a run directory (no config.json)")
     ds = dataset or context.dataset
-    reference = leaderboard_reference(ds)
+    # The run's own Hub dataset at the commit it was run on (recorded), not today's main.
+    run_commit = (context.config.get("dataset") or {}).get("revision")
+    pinned = run_commit if dataset is None and is_hub_dataset(ds) else None
+    reference = leaderboard_reference(ds, pinned if isinstance(pinned, str) else None)
     if context.fingerprint and context.fingerprint != reference.fingerprint:
         raise SubmissionError(
             f"{folder}: the run was made on dataset fingerprint {context.fingerprint}, but"
