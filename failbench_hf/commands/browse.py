@@ -43,7 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.runner import RunError
+    from ..eval.dataset import RunError
     from ..results.browse import BrowseError, build_browser
 
     try:
