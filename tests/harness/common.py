@@ -2,8 +2,11 @@
 
 The rule answers from what a model is shown (the text parts joined by newlines and the pixels of
 every frame and image, in order), so a harness run and a `failbench eval` run give the same
-answers only when they send the same prompt and the same pixels. One answer in eight is
-unparseable, so invalid predictions are exercised too.
+answers only when they send the same prompt and the same pixels. The pixels are read on a fixed
+24 x 24 nearest-neighbour grid, the same for a frame and for that frame scaled up by a whole
+factor (each pixel a k x k block), which is how the harness hands decord a clip of a width it
+cannot read (failbench_hf.harness.decord_scale). One answer in eight is unparseable, so invalid
+predictions are exercised too.
 """
 
 from __future__ import annotations
@@ -43,10 +46,23 @@ def pixels(visual: object) -> np.ndarray:
     return np.asarray(visual.convert("RGB"))
 
 
+GRID = 24
+
+
+def grid(arr: np.ndarray) -> np.ndarray:
+    """The pixels at a fixed GRID x GRID of nearest-neighbour positions: pixel
+    floor((i + 0.5) * H / GRID) of a frame is pixel floor((i + 0.5) * kH / GRID) of the frame
+    scaled up k times by repetition, so both give the same grid."""
+    h, w = arr.shape[-3], arr.shape[-2]
+    odd = 2 * np.arange(GRID) + 1  # integer arithmetic: exact at every boundary
+    rows, cols = odd * h // (2 * GRID), odd * w // (2 * GRID)
+    return arr[..., rows, :, :][..., cols, :]
+
+
 def answer(texts: Sequence[str], visuals: Sequence[object]) -> str:
     h = hashlib.sha256("\n".join(t.strip() for t in texts).encode())
     for v in visuals:
-        arr = np.ascontiguousarray(pixels(v))
+        arr = np.ascontiguousarray(grid(pixels(v)))
         h.update(str(arr.shape).encode())
         h.update(arr.tobytes())
     b = h.digest()[0]
