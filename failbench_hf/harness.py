@@ -734,13 +734,23 @@ def slice_filter(resps: Sequence[Any], docs: Sequence[Mapping[str, Any]]) -> lis
 
     A harness filter is the one hook that sees every doc of a run at once, and which scores
     exist depends on them all: a slice whose docs of a subset are all failures has that subset's
-    ``failure_recall`` and no ``ba`` (and stays out of ``macro_ba``), as in ``failbench score``.
+    ``failure_recall`` and no ``ba`` (and stays out of ``macro_ba``), and a slice that lacks a
+    subset gives no macro over that subset's group, as in ``failbench score``.
     :func:`process_results` then reports exactly those keys, so the task reports no NaN and the
     group's mean runs over the subsets that have a ``ba``.
     """
+    from types import SimpleNamespace
+
+    from .labels import macros_withheld
+
     texts = [_answer_text(r) for r in resps]
     records = [_record(doc, [text]) for doc, text in zip(docs, texts, strict=True)]
     keys = frozenset(_score(records)) if records else frozenset()
+    # As `failbench score` on a partial run: no macro over a group one of whose subsets (of the
+    # task's selection) has no doc asked.
+    present = {r["subset"] for r in records}
+    lacking = [s for s in solver().task.subsets if s not in present]
+    keys -= frozenset(macros_withheld(SimpleNamespace(subsets_lacking=lacking)))  # type: ignore[arg-type]
     out = []
     for text in texts:
         answer = SliceAnswer(text)

@@ -9,9 +9,11 @@ tasks/lm_eval (the detector YAMLs carry no `group:` key).
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
+from failbench_hf.cli import main
 from failbench_hf.subsets import PAPER_ORDER, SUBSETS
 
 from .common import REPO, answer, failbench_eval_and_score, include_dir, require_harness, score_json
@@ -101,6 +103,105 @@ def test_lm_eval_pooled_task_gives_micro_ba(include_path, mini_dataset, tmp_path
     )
     for key in ("micro_ba", "macro_ba", "macro_ba_real", "macro_ba_sim", "n_invalid"):
         assert got[f"{key},none"] == expected[key], key
+
+
+def test_lm_eval_limit_slices_score_as_failbench_score_does(
+    include_path, mini_dataset, tmp_path, capsys
+):
+    """`--limit 2` takes each subset's first two docs; for phail, rh20t, ur5fail and robometersim
+    both are of one class, where lm-eval reported NaN for their `ba` and for every group. Now each
+    task reports the keys `failbench score` gives on the same answers (a one-class slice: its
+    recall, no `ba`), and the groups are its macros over the slice."""
+    from lm_eval.evaluator import simple_evaluate
+    from lm_eval.tasks import TaskManager
+
+    tm = TaskManager(include_path=str(include_path), include_defaults=False)
+    got = simple_evaluate(
+        model=_model(),
+        tasks=["failbench", "failbench_pooled"],
+        task_manager=tm,
+        limit=2,
+        log_samples=True,
+        bootstrap_iters=0,
+    )
+    run = failbench_eval_and_score(mini_dataset, tmp_path / "run", "frames")
+    lines = {
+        json.loads(line)["sample_id"]: line
+        for line in (run / "predictions.jsonl").read_text().splitlines()
+    }
+
+    def expected(task: str) -> dict:
+        """`failbench score` on the eval run's answers to the docs lm-eval asked in ``task``."""
+        ids = [s["doc"]["sample_id"] for s in got["samples"][task]]
+        assert len(ids) == 2
+        for s in got["samples"][task]:  # the same answers as the eval run's
+            record = s["n_invalid"]  # every key holds the doc's one record
+            assert record["prediction"] == json.loads(lines[s["doc"]["sample_id"]])["prediction"]
+        slice_file = tmp_path / f"{task}.jsonl"
+        slice_file.write_text("".join(lines[i] + "\n" for i in ids))
+        capsys.readouterr()
+        assert (
+            main(
+                [
+                    "score",
+                    str(slice_file),
+                    "--dataset",
+                    str(mini_dataset),
+                    "--allow-partial",
+                    "--json",
+                ]
+            )
+            == 0
+        )
+        return json.loads(capsys.readouterr().out)
+
+    res = got["results"]
+    one_class = []
+    pooled_ids: list[str] = []
+    for name in PAPER_ORDER:
+        want = expected(f"failbench_{name}")
+        pooled_ids += [s["doc"]["sample_id"] for s in got["samples"][f"failbench_{name}"]]
+        have = {
+            k.split(",")[0]: v
+            for k, v in res[f"failbench_{name}"].items()
+            if k.endswith(",none") and "_stderr" not in k
+        }
+        for key in ("ba", "failure_recall", "success_recall"):
+            assert (key in have) == (f"{key}_{name}" in want), (name, key, have, want)
+            if key in have:
+                assert have[key] == want[f"{key}_{name}"], (name, key)
+        assert not any(isinstance(v, float) and math.isnan(v) for v in have.values()), name
+        if "ba" not in have:
+            one_class.append(name)
+    assert {"phail", "rh20t", "ur5fail", "robometersim"} <= set(one_class)
+    everything = tmp_path / "all.jsonl"
+    everything.write_text("".join(lines[i] + "\n" for i in pooled_ids))
+    capsys.readouterr()
+    assert (
+        main(
+            ["score", str(everything), "--dataset", str(mini_dataset), "--allow-partial", "--json"]
+        )
+        == 0
+    )
+    macro = json.loads(capsys.readouterr().out)
+    for group, key in (
+        ("failbench", "macro_ba"),
+        ("failbench_real", "macro_ba_real"),
+        ("failbench_sim", "macro_ba_sim"),
+    ):
+        assert res[group]["ba,none"] == pytest.approx(macro[key], abs=1e-12), group
+    pooled = expected("failbench_pooled")
+    have = {
+        k.split(",")[0]
+        for k in res["failbench_pooled"]
+        if k.endswith(",none") and "_stderr" not in k
+    }
+    assert have == {k for k in POOLED if k in pooled}
+    for key in have:
+        assert res["failbench_pooled"][f"{key},none"] == pooled[key], key
+
+
+POOLED = ("micro_ba", "macro_ba", "macro_ba_real", "macro_ba_sim", "n_invalid")
 
 
 def test_lm_eval_indexes_nothing_from_the_detector_yamls():
