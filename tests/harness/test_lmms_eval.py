@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -109,32 +110,109 @@ def test_lmms_eval_pooled_task_gives_micro_ba(include_path, mini_dataset, tmp_pa
     assert not math.isnan(got["micro_ba,none"])
 
 
-def test_lmms_eval_qwen2_5_vl_reads_every_clip_av1_included(include_path, tmp_path):
-    """The README's lmms-eval command with lmms-eval's own qwen2_5_vl model on a tiny
-    random-weight Qwen2.5-VL checkpoint (tests/models/families.py) in place of the 7B: it reads
-    clip paths with decord, which has no AV1 decoder, so RoboFAC's AV1 clips must reach it as
-    the harness's H.264 copy (its fallback, torchvision's read_video, no longer exists)."""
-    from lmms_eval.evaluator import simple_evaluate
-    from lmms_eval.tasks import TaskManager
+def _verdict_qwen(out: Path) -> Path:
+    """The tiny random-weight Qwen2.5-VL checkpoint (tests/models/families.py) with an output
+    layer that can only say " success" or " failure" (the sign of one random direction of the
+    last hidden state picks which), so every answer is one the task's parser reads and the
+    scores are real balanced accuracies, not the 0 of all-invalid answers."""
+    from safetensors.torch import load_file, save_file
+    from transformers import AutoTokenizer
 
     from tests.models.families import build_qwen2_5_vl
 
+    model_dir = build_qwen2_5_vl(out).path
+    tokenizer = AutoTokenizer.from_pretrained(model_dir)
+    (yes,) = tokenizer.encode(" success", add_special_tokens=False)
+    (no,) = tokenizer.encode(" failure", add_special_tokens=False)
+    weights = load_file(model_dir / "model.safetensors")
+    head = weights["lm_head.weight"]
+    direction = head[yes].clone()
+    head.zero_()
+    head[yes], head[no] = direction, -direction  # one of the two logits is always > 0
+    save_file(weights, model_dir / "model.safetensors", metadata={"format": "pt"})
+    return model_dir
+
+
+def test_lmms_eval_qwen2_5_vl_answers_every_subset_as_failbench_score_scores_it(
+    include_path, mini_dataset, tmp_path, capsys
+):
+    """The README's lmms-eval command, run as a user runs it (the `lmms-eval` CLI), with
+    lmms-eval's own qwen2_5_vl model on a tiny checkpoint in place of the 7B, over all 14
+    subsets of mini. It reads clip paths with decord, which has no AV1 decoder (RoboFAC) and
+    cannot return frames of some widths (48 px, the mini RoboReward clips'): both reach it as the
+    harness's lossless copies. lmms-eval exits 0 even when a task fails ("Error during
+    evaluation", no results file), so the results file and every subset's samples are checked;
+    each score equals `failbench score` on the answers it logged."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from failbench_hf.cli import main
+    from failbench_hf.eval.parsing import make_parser
+    from failbench_hf.eval.tasks import load_task
+
     require_harness("decord")
-    model_dir = build_qwen2_5_vl(tmp_path / "qwen2_5_vl").path
-    tm = TaskManager(
-        include_path=str(include_path), include_defaults=False, model_name="qwen2_5_vl"
+    model_dir = _verdict_qwen(tmp_path / "qwen2_5_vl")
+    out = tmp_path / "out"
+    exe = shutil.which("lmms-eval") or str(Path(sys.executable).with_name("lmms-eval"))
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]),
+    }
+    proc = subprocess.run(
+        [
+            exe,
+            "--model",
+            "qwen2_5_vl",
+            "--model_args",
+            f"pretrained={model_dir},max_num_frames=4,device_map=cpu,max_pixels=3136,min_pixels=784",
+            "--tasks",
+            "failbench",
+            "--include_path",
+            str(include_path),
+            "--batch_size",
+            "1",
+            "--gen_kwargs",
+            "max_new_tokens=1",
+            "--device",
+            "cpu",
+            "--log_samples",
+            "--output_path",
+            str(out),
+        ],  # fmt: skip
+        capture_output=True,
+        text=True,
+        env={**env, "OMP_NUM_THREADS": "1"},
+        timeout=1200,
     )
-    got = simple_evaluate(
-        model="qwen2_5_vl",
-        model_args=f"pretrained={model_dir},max_num_frames=32,device_map=cpu,"
-        "max_pixels=3136,min_pixels=784",
-        device="cpu",
-        tasks=["failbench_robofac"],
-        task_manager=tm,
-        gen_kwargs="max_new_tokens=2",
-        limit=2,
-        log_samples=True,
-        bootstrap_iters=0,
-    )
-    samples = got["samples"]["failbench_robofac"]
-    assert len(samples) == 2 and all(isinstance(s["resps"][0][0], str) for s in samples)
+    log = proc.stdout + proc.stderr
+    assert proc.returncode == 0, log[-3000:]
+    assert "Error during evaluation" not in log, log[-3000:]
+    (results_file,) = out.rglob("*_results.json")
+    results = json.loads(results_file.read_text())
+    parser = make_parser(load_task("failbench").parser)
+    lines = []
+    for name in PAPER_ORDER:
+        (samples,) = out.rglob(f"*_samples_failbench_{name}.jsonl")
+        for line in samples.read_text().splitlines():
+            logged = json.loads(line)
+            record, text = logged["n_invalid"], logged["filtered_resps"]
+            assert record["prediction"] == parser(text).prediction
+            lines.append({**{k: record[k] for k in ("sample_id", "subset", "label")},
+                          "prediction": parser(text).prediction, "raw_output": text})  # fmt: skip
+    assert len(lines) == 55 == len({r["sample_id"] for r in lines})
+    assert {r["prediction"] for r in lines} <= {0, 1}  # every answer parsed
+    predictions = tmp_path / "predictions.jsonl"
+    predictions.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    capsys.readouterr()
+    assert main(["score", str(predictions), "--dataset", str(mini_dataset), "--json"]) == 0
+    expected = json.loads(capsys.readouterr().out)
+    res = results["results"]
+    for name in PAPER_ORDER:
+        key = "failure_recall" if SUBSETS[name].n_success == 0 else "ba"
+        assert res[f"failbench_{name}"][f"{key},none"] == expected[f"{key}_{name}"], name
+    assert res["failbench"]["ba,none"] == expected["macro_ba"]
+    assert res["failbench_real"]["ba,none"] == expected["macro_ba_real"]
+    assert res["failbench_sim"]["ba,none"] == expected["macro_ba_sim"]
+    assert res["failbench"]["n_invalid,none"] == expected["n_invalid"] == 0
