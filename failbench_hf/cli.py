@@ -33,7 +33,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in _command_names():
         module = importlib.import_module(f"{_commands.__name__}.{name}")
-        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        # A module harness_tasks.py is the command harness-tasks.
+        p = sub.add_parser(name.replace("_", "-"), help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser

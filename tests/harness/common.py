@@ -14,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -126,13 +125,13 @@ def score_json(run: Path, capsys) -> dict:
     return json.loads(capsys.readouterr().out)
 
 
-def include_dir(src: Path, dst: Path, dataset: Path) -> Path:
-    """A copy of a shipped task folder whose template points at a local dataset folder: the one
-    line a user changes to run on a local copy (see the template)."""
-    shutil.copytree(src, dst)
-    template = dst / "_default_template_yaml"
-    text = template.read_text()
-    line = "dataset_path: metric-ai-lab/failbench\n"
-    assert text.count(line) == 1
-    template.write_text(text.replace(line, f"dataset_path: {dataset}\n"))
+def include_dir(harness: str, dst: Path, dataset: Path) -> Path:
+    """The harness's task folder pointed at a local dataset folder, written by the command a
+    user runs for that (`failbench harness-tasks`)."""
+    from failbench_hf.cli import main
+
+    assert (
+        main(["harness-tasks", "--harness", harness, "--dataset", str(dataset), "--out", str(dst)])
+        == 0
+    )
     return dst

@@ -46,9 +46,7 @@ def _model():
 
 @pytest.fixture(scope="module")
 def include_path(tmp_path_factory, mini_dataset, harness_cache):
-    return include_dir(
-        REPO / "tasks" / "lm_eval", tmp_path_factory.mktemp("t") / "lm", mini_dataset
-    )
+    return include_dir("lm-eval", tmp_path_factory.mktemp("t") / "lm", mini_dataset)
 
 
 def test_lm_eval_runs_the_frames_tasks_and_matches_failbench_score(

@@ -47,9 +47,7 @@ def _run(tasks_dir, task: str, *, force_simple: bool = False, tracker=None):
 
 @pytest.fixture(scope="module")
 def include_path(tmp_path_factory, mini_dataset, harness_cache):
-    return include_dir(
-        REPO / "tasks" / "lmms_eval", tmp_path_factory.mktemp("t") / "lmms", mini_dataset
-    )
+    return include_dir("lmms-eval", tmp_path_factory.mktemp("t") / "lmms", mini_dataset)
 
 
 def _check(results: dict, expected: dict, prefix: str) -> None:

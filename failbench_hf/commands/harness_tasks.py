@@ -1,0 +1,131 @@
+"""``failbench harness-tasks``: the lmms-eval or lm-eval task folder, pointed at a dataset.
+
+The shipped folders (``tasks/lmms_eval``, ``tasks/lm_eval``) read the published benchmark
+(``dataset_path: metric-ai-lab/failbench``). Running a harness on a local build, on ``mini`` or
+on another revision of the Hub dataset used to mean copying the folder and editing its
+template by hand; this writes the copy: the same YAMLs, with the template's ``dataset_path``
+set to the dataset's folder (absolute), or to the Hub id with ``dataset_kwargs: {revision:
+<commit>}`` (the commit the revision points at now, resolved as ``failbench eval`` resolves
+``--dataset``, so the run reads exactly that data). Pass the folder to the harness with
+``--include_path``.
+
+The folder is written beside its target and swapped in whole (a reader never sees half of it);
+an existing folder is replaced only when this command wrote it (its marker file says so).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+HELP = "write the lmms-eval or lm-eval task folder pointed at a local build, mini or a revision"
+
+HARNESSES = {"lmms-eval": "lmms_eval", "lm-eval": "lm_eval"}
+TEMPLATE = "_default_template_yaml"
+MARKER = ".failbench-harness-tasks"
+_SHIPPED_LINE = "dataset_path: metric-ai-lab/failbench\n"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--harness", required=True, choices=sorted(HARNESSES), help="which format")
+    parser.add_argument(
+        "--dataset",
+        required=True,
+        metavar="D",
+        help="the dataset the tasks read: mini, a dataset folder (failbench build --out) or a Hub id",
+    )
+    parser.add_argument(
+        "--revision",
+        default=None,
+        help="for a Hub id: the branch, tag or commit (default main), pinned to its commit",
+    )
+    parser.add_argument("--out", required=True, metavar="DIR", help="the task folder to write")
+
+
+class HarnessTasksError(ValueError):
+    """An input this command cannot use; the message names it."""
+
+
+def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
+    """The template's dataset lines, and what they point at (for the message)."""
+    from ..eval.runner import RunError, resolve_dataset
+
+    try:
+        location, commit = resolve_dataset(dataset, revision)
+    except RunError as exc:
+        raise HarnessTasksError(str(exc)) from exc
+    if commit is None:
+        folder = Path(location).resolve()
+        if revision is not None:
+            raise HarnessTasksError(
+                f"--revision {revision}: {folder} is a folder, not a Hub dataset; a folder has"
+                " no revisions"
+            )
+        if not (folder / "README.md").is_file():
+            raise HarnessTasksError(
+                f"--dataset {dataset}: {folder} holds no README.md (the dataset card naming its"
+                " configs): is it a dataset folder written by failbench build?"
+            )
+        return f"dataset_path: {json.dumps(str(folder))}\n", str(folder)
+    if Path(location).is_dir():  # the Hub is off: the cached download of that commit
+        return (
+            f"dataset_path: {json.dumps(str(Path(location).resolve()))}\n",
+            f"{location} ({dataset}@{commit})",
+        )
+    return (
+        f"dataset_path: {json.dumps(location)}\ndataset_kwargs:\n  revision: {commit}\n",
+        f"{location}@{commit}",
+    )
+
+
+def write_task_folder(harness: str, dataset: str, revision: str | None, out: Path) -> str:
+    """Write the task folder of ``harness`` at ``out``, reading ``dataset``; returns what the
+    tasks point at."""
+    from ..atomic import swap_folder_and_drop_old
+    from ..eval.tasks import tasks_dir
+
+    source = tasks_dir() / HARNESSES[harness]
+    template = (source / TEMPLATE).read_text(encoding="utf-8")
+    if template.count(_SHIPPED_LINE) != 1:
+        raise HarnessTasksError(f"{source / TEMPLATE}: no single line {_SHIPPED_LINE.strip()!r}")
+    if out.exists() and not (out / MARKER).is_file():
+        if not out.is_dir() or any(out.iterdir()):
+            raise HarnessTasksError(
+                f"--out {out}: exists and was not written by failbench harness-tasks; give a new"
+                " or empty folder"
+            )
+    lines, target = _dataset_lines(dataset, revision)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staged = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    try:
+        for path in sorted(source.iterdir()):
+            if path.is_file() and (path.suffix == ".yaml" or path.name == TEMPLATE):
+                shutil.copyfile(path, staged / path.name)
+        note = f"# Written by `failbench harness-tasks --harness {harness}`: the tasks read {target}.\n"
+        (staged / TEMPLATE).write_text(
+            template.replace(_SHIPPED_LINE, note + lines), encoding="utf-8"
+        )
+        (staged / MARKER).write_text(json.dumps({"harness": harness, "dataset": target}) + "\n")
+        if out.exists() and not (out / MARKER).is_file():
+            out.rmdir()  # empty, checked above
+        swap_folder_and_drop_old(staged, out, f".{out.name}.old-")
+    except BaseException:
+        shutil.rmtree(staged, ignore_errors=True)
+        raise
+    return target
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    try:
+        target = write_task_folder(args.harness, args.dataset, args.revision, out)
+    except HarnessTasksError as exc:
+        print(f"failbench harness-tasks: {exc}", file=sys.stderr)
+        return 2
+    command = "lmms-eval" if args.harness == "lmms-eval" else "lm-eval run"
+    print(f"wrote {out} (reads {target}); run: {command} ... --include_path {out}")
+    return 0
