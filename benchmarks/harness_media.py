@@ -1,0 +1,153 @@
+"""Benchmark of the harness media step (``failbench_hf.harness.process_docs``): cold and warm.
+
+``process_docs`` is what lmms-eval and lm-eval call first on every task: it writes each row's
+embedded clips and frame images to files once and hands the docs file paths. Measured on the
+full 2,197-row build (``failbench fixtures --scale full`` + ``failbench build``, made here in
+``--workdir`` unless ``--dataset`` names one), over the ``default`` config, loaded once:
+
+* **cold**: an empty ``$FAILBENCH_CACHE`` (every file written; the new code also hashes the
+  dataset once for its content fingerprint, which it then caches);
+* **warm**: the same cache again, in the same process with the per-process memo cleared (what
+  a second harness run, or a second task over the same split, pays).
+
+Two implementations, interleaved, ``--repeats`` times, medians with min and max:
+
+* **old**: ``failbench_hf/harness.py`` at ``--baseline`` (default ``b2ffec6``, read with ``git
+  show`` and imported as a module of the package): files trusted by their size, every clip
+  opened with PyAV on every pass to look for AV1;
+* **new**: the working tree's: a record of what was written (content digest and ``lstat``),
+  trusted on a warm cache; no media read, hashed or probed.
+
+Run: ``python benchmarks/harness_media.py`` (``--help`` for options).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+
+def _full_build(workdir: Path) -> Path:
+    """The full 2,197-row build from fixtures, made once in ``workdir``."""
+    dataset = workdir / "dataset"
+    if (dataset / "README.md").is_file():
+        return dataset
+    from failbench_hf.cli import main
+
+    src = workdir / "sources"
+    print("writing the full fixture trees and building the 2,197-row dataset ...", file=sys.stderr)
+    if main(["fixtures", "--scale", "full", "--out", str(src), "--no-progress"]) != 0:
+        raise SystemExit("failbench fixtures failed")
+    if main(["build", "--sources-root", str(src), "--out", str(dataset), "--no-progress"]) != 0:
+        raise SystemExit("failbench build failed")
+    return dataset
+
+
+def _old_harness(revision: str) -> ModuleType | None:
+    """``failbench_hf/harness.py`` at ``revision``, as the module ``failbench_hf._harness_old``."""
+    try:
+        source = subprocess.run(
+            ["git", "-C", str(REPO), "show", f"{revision}:failbench_hf/harness.py"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+    except (OSError, subprocess.CalledProcessError) as exc:
+        print(f"old implementation skipped: cannot read it at {revision} ({exc})", file=sys.stderr)
+        return None
+    name = "failbench_hf._harness_old"
+    spec = importlib.util.spec_from_loader(name, loader=None)
+    assert spec is not None
+    module = importlib.util.module_from_spec(spec)
+    module.__package__ = "failbench_hf"
+    sys.modules[name] = module
+    exec(compile(source, f"<harness.py at {revision}>", "exec"), module.__dict__)  # noqa: S102
+    return module
+
+
+def _time(module: ModuleType, ds) -> float:
+    module._PROCESSED.clear()
+    start = time.perf_counter()
+    docs = module.process_docs(ds)
+    elapsed = time.perf_counter() - start
+    assert len(docs) == len(ds)
+    return elapsed
+
+
+def _fmt(values: list[float]) -> str:
+    return f"{statistics.median(values):7.2f} ({min(values):.2f}-{max(values):.2f})"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--dataset", type=Path, help="a built dataset (default: the full build)")
+    parser.add_argument("--workdir", type=Path, help="where the full build goes (default: temp)")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--baseline", default="b2ffec6", help="git revision of the old code")
+    args = parser.parse_args()
+
+    import datasets
+
+    from failbench_hf import harness
+
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="failbench-harness-media-"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    dataset = args.dataset or _full_build(workdir)
+    datasets.disable_progress_bars()
+    ds = datasets.load_dataset(str(dataset), "default", split="test")
+    print(f"dataset: {dataset} ({len(ds)} rows)", file=sys.stderr)
+    variants = {"new": harness}
+    old = _old_harness(args.baseline)
+    if old is not None:
+        variants = {"old": old, "new": harness}
+    times: dict[str, dict[str, list[float]]] = {v: {"cold": [], "warm": []} for v in variants}
+    before = os.environ.get("FAILBENCH_CACHE")
+    try:
+        for r in range(args.repeats):
+            for name, module in variants.items():
+                cache = workdir / f"cache-{name}-{r}"
+                shutil.rmtree(cache, ignore_errors=True)
+                os.environ["FAILBENCH_CACHE"] = str(cache)
+                times[name]["cold"].append(_time(module, ds))
+                times[name]["warm"].append(_time(module, ds))
+                shutil.rmtree(cache, ignore_errors=True)
+                print(
+                    f"repeat {r + 1}/{args.repeats} {name}: cold {times[name]['cold'][-1]:.2f} s,"
+                    f" warm {times[name]['warm'][-1]:.2f} s",
+                    file=sys.stderr,
+                )
+    finally:
+        if before is None:
+            os.environ.pop("FAILBENCH_CACHE", None)
+        else:
+            os.environ["FAILBENCH_CACHE"] = before
+
+    print(f"\nprocess_docs on {len(ds)} rows, {args.repeats} interleaved repeats, seconds:")
+    print("| code | cold, median (min-max) | warm, median (min-max) | warm / cold |")
+    print("|---|---:|---:|---:|")
+    for name, t in times.items():
+        ratio = statistics.median(t["warm"]) / statistics.median(t["cold"])
+        print(f"| {name} | {_fmt(t['cold'])} | {_fmt(t['warm'])} | {ratio:.3f} |")
+    if "old" in times:
+        for phase in ("cold", "warm"):
+            speedup = statistics.median(times["old"][phase]) / statistics.median(
+                times["new"][phase]
+            )
+            print(f"{phase}: new is {speedup:.1f}x the speed of old (old / new time)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
