@@ -5,21 +5,24 @@ every hook they name lives here and calls the package, so a harness run and ``fa
 share one implementation of each rule:
 
 * **Docs.** :func:`process_docs` writes each row's embedded videos and start/end images once
-  into a cache folder keyed by the loaded dataset's fingerprint (``$FAILBENCH_CACHE/harness/
-  <fingerprint>/``, every file written atomically under a name holding its content hash) and
+  into a cache folder named by the dataset's content fingerprint (``$FAILBENCH_CACHE/harness/
+  <fingerprint>/``, every file written atomically under a name holding its content hash), with
+  a record of what was written that later runs trust instead of reading the media again, and
   replaces the byte columns by file paths. Docs then carry no media bytes, so ``--log_samples``
-  (lm-eval logs the whole doc) never writes video into the logs, and video-native models get the
-  real file paths they want (an AV1 clip, which decord cannot open, as a lossless H.264 copy).
+  (lm-eval logs the whole doc) never writes video into the logs, and video-native models get
+  real files decord reads (an AV1 clip, or one of a width decord cannot return, as a lossless
+  H.264 copy). Only bytes the dataset holds become files: a path-only entry is an error.
 * **Request.** The views, frame sampling (``failbench_hf.media``: 32 evenly spaced frames per
   video view), view headers and prompt come from :class:`failbench_hf.eval.solver.Solver` over
-  the ``failbench`` task (``tasks/failbench.yaml``), exactly what ``failbench eval`` sends. In
-  lmms-eval, ``video_input: clip`` (the default) passes each video view as its file path (the
-  model samples it, e.g. ``--model_args max_num_frames=32``); ``video_input: frames`` passes the
-  32 sampled frames as images, for image-only models. lm-eval has no video, so it always gets
-  the frames, with one ``<image>`` placeholder per image in the text.
+  the ``failbench`` task (``tasks/failbench.yaml``, or ``$FAILBENCH_HARNESS_TASK``), exactly
+  what ``failbench eval`` sends. In lmms-eval, ``video_input: clip`` (the default) passes each
+  video view as its file path (the model samples it, e.g. ``--model_args max_num_frames=32``);
+  ``video_input: frames`` passes the 32 sampled frames as images, for image-only models. lm-eval
+  has no video, so it always gets the frames, with one ``<image>`` placeholder per image.
 * **Score.** :func:`process_results` parses the answer with the task's parser
   (``failbench_hf.eval.parsing``) and returns one record per doc (sample id, subset, label,
-  prediction); the aggregations call :func:`failbench_hf.scoring.score` on those records, so
+  prediction) under the keys :func:`slice_filter` found ``score`` gives over the docs asked;
+  the aggregations call :func:`failbench_hf.scoring.score` on those records, so
   every number equals ``failbench score`` on the same answers.
 """
 
