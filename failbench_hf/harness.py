@@ -85,7 +85,15 @@ def _stat_key(st: os.stat_result) -> list[int]:
 
 
 def _plain_name(name: object) -> bool:
-    return isinstance(name, str) and bool(name) and name == Path(name).name and name[0] != "."
+    """A file name of this folder's own (never a path, a dot file, or a way out of it)."""
+    return (
+        isinstance(name, str)
+        and bool(name)
+        and name[0] != "."
+        and "/" not in name
+        and os.sep not in name
+        and "\0" not in name
+    )
 
 
 class _MediaRecord:
@@ -107,6 +115,7 @@ class _MediaRecord:
 
     def __init__(self, folder: Path, fingerprint: str) -> None:
         self.folder = folder
+        self._prefix = str(folder) + os.sep
         self.fingerprint = fingerprint
         self.files: dict[str, dict[str, Any]] = {}
         self.sources: dict[str, dict[str, Any]] = {}
@@ -153,9 +162,9 @@ class _MediaRecord:
         entry = self.files.get(name)
         if entry is None:
             return False
-        path = self.folder / name
+        path = self._prefix + name  # str, not Path: this runs for every file of a warm pass
         try:
-            st = path.lstat()
+            st = os.lstat(path)
         except OSError:
             return False
         if not stat.S_ISREG(st.st_mode):
@@ -163,12 +172,12 @@ class _MediaRecord:
         if _stat_key(st) != entry.get("stat"):
             # Touched since (copied, restored from a backup, or replaced): trust the bytes only.
             try:
-                same = hashlib.sha256(path.read_bytes()).hexdigest() == entry["sha256"]
+                same = hashlib.sha256(Path(path).read_bytes()).hexdigest() == entry["sha256"]
             except OSError:
                 return False
             if not same:
                 return False
-            entry["stat"] = _stat_key(path.lstat())
+            entry["stat"] = _stat_key(os.lstat(path))
             self.dirty = True
         self._checked.add(name)
         return True
@@ -200,13 +209,13 @@ class _MediaRecord:
                 _plain_name(n) and self.check(n) for n in names
             ):
                 return None
-            video_files.append([str(self.folder / n) for n in videos])
+            video_files.append([self._prefix + n for n in videos])
             frame_files.append(
                 [
                     {
                         "view": f["view"],
                         "position": f["position"],
-                        "file": str(self.folder / f["file"]),
+                        "file": self._prefix + f["file"],
                     }
                     for f in frames
                 ]
@@ -422,7 +431,8 @@ def _process_docs(dataset: Any) -> Any:
     fingerprint = content_fingerprint(dataset)
     folder = media_cache_dir(fingerprint)
     record = _MediaRecord(folder, fingerprint)
-    files = record.doc_files(dataset["sample_id"])
+    ids = dataset.select_columns(["sample_id"]).with_format("arrow")[:]["sample_id"]
+    files = record.doc_files(ids.to_pylist())
     if files is None:
         files = _write_media(dataset, record)
     record.save()
@@ -437,11 +447,20 @@ def _process_docs(dataset: Any) -> Any:
             "file": datasets.Value("string"),
         }
     )
-    kept = dataset.remove_columns(["videos", "frames"])
-    table = kept.to_dict()
-    table["video_files"] = video_files
-    table["frame_files"] = frame_files
-    return datasets.Dataset.from_dict(table, features=features)
+    # Arrow to Arrow: the kept columns as they are, the two new ones built once (going through
+    # Python rows and from_dict re-encodes every cell, most of a warm pass).
+    import pyarrow as pa
+
+    schema = features.arrow_schema
+    table = dataset.remove_columns(["videos", "frames"]).with_format("arrow")[:]
+    for name, values in (("video_files", video_files), ("frame_files", frame_files)):
+        table = table.append_column(name, pa.array(values, type=schema.field(name).type))
+    # A fingerprint of its own from the input's and the folder's (datasets would otherwise hash
+    # the whole table with dill, the slowest part of a warm pass).
+    docs_fingerprint = hashlib.sha256(f"{dataset._fingerprint}\0{folder}".encode()).hexdigest()
+    return datasets.Dataset(
+        table, info=datasets.DatasetInfo(features=features), fingerprint=docs_fingerprint[:32]
+    )
 
 
 def _write_media(dataset: Any, record: _MediaRecord) -> tuple[list, list]:
