@@ -77,11 +77,13 @@ def _old_harness(revision: str) -> ModuleType | None:
     return module
 
 
-def _time(module: ModuleType, ds) -> float:
+def _time(module: ModuleType, ds) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``process_docs`` call (CPU: this process's, threads
+    included; on a shared machine it is the steadier of the two)."""
     module._PROCESSED.clear()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     docs = module.process_docs(ds)
-    elapsed = time.perf_counter() - start
+    elapsed = time.perf_counter() - start, time.process_time() - cpu
     assert len(docs) == len(ds)
     return elapsed
 
@@ -112,7 +114,8 @@ def main() -> int:
     old = _old_harness(args.baseline)
     if old is not None:
         variants = {"old": old, "new": harness}
-    times: dict[str, dict[str, list[float]]] = {v: {"cold": [], "warm": []} for v in variants}
+    phases = ("cold", "cold cpu", "warm", "warm cpu")
+    times: dict[str, dict[str, list[float]]] = {v: {p: [] for p in phases} for v in variants}
     before = os.environ.get("FAILBENCH_CACHE")
     try:
         for r in range(args.repeats):
@@ -120,8 +123,10 @@ def main() -> int:
                 cache = workdir / f"cache-{name}-{r}"
                 shutil.rmtree(cache, ignore_errors=True)
                 os.environ["FAILBENCH_CACHE"] = str(cache)
-                times[name]["cold"].append(_time(module, ds))
-                times[name]["warm"].append(_time(module, ds))
+                for phase in ("cold", "warm"):
+                    wall, cpu = _time(module, ds)
+                    times[name][phase].append(wall)
+                    times[name][f"{phase} cpu"].append(cpu)
                 shutil.rmtree(cache, ignore_errors=True)
                 print(
                     f"repeat {r + 1}/{args.repeats} {name}: cold {times[name]['cold'][-1]:.2f} s,"
@@ -135,13 +140,12 @@ def main() -> int:
             os.environ["FAILBENCH_CACHE"] = before
 
     print(f"\nprocess_docs on {len(ds)} rows, {args.repeats} interleaved repeats, seconds:")
-    print("| code | cold, median (min-max) | warm, median (min-max) | warm / cold |")
-    print("|---|---:|---:|---:|")
+    print("| code | " + " | ".join(f"{p}, median (min-max)" for p in phases) + " |")
+    print("|---|" + "---:|" * len(phases))
     for name, t in times.items():
-        ratio = statistics.median(t["warm"]) / statistics.median(t["cold"])
-        print(f"| {name} | {_fmt(t['cold'])} | {_fmt(t['warm'])} | {ratio:.3f} |")
+        print(f"| {name} | " + " | ".join(_fmt(t[p]) for p in phases) + " |")
     if "old" in times:
-        for phase in ("cold", "warm"):
+        for phase in phases:
             speedup = statistics.median(times["old"][phase]) / statistics.median(
                 times["new"][phase]
             )
