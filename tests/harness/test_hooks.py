@@ -12,7 +12,7 @@ import pytest
 from failbench_hf import harness, media
 from failbench_hf.eval.runner import content_fingerprint
 
-from .common import REPO
+from .common import REPO, require_harness
 
 
 @pytest.fixture(scope="module")
@@ -194,7 +194,8 @@ def test_every_clip_reaches_decord_in_a_width_it_reads(harness_cache):
     RGB H.264 with the same timestamps; other widths are handed over as they are."""
     import av
 
-    decord = pytest.importorskip("decord")
+    require_harness("decord")
+    import decord
     clips = {w: _clip(w, 32, seed=w) for w in (40, 48, 64, 72)}
     ds = _dataset([{"bytes": c, "path": None} for c in clips.values()])
     for (width, data), path in zip(clips.items(), _handed(ds), strict=True):
