@@ -196,6 +196,7 @@ def test_every_clip_reaches_decord_in_a_width_it_reads(harness_cache):
 
     require_harness("decord")
     import decord
+
     clips = {w: _clip(w, 32, seed=w) for w in (40, 48, 64, 72)}
     ds = _dataset([{"bytes": c, "path": None} for c in clips.values()])
     for (width, data), path in zip(clips.items(), _handed(ds), strict=True):
