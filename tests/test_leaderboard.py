@@ -347,9 +347,10 @@ def _board(root: Path, out: Path, *extra: str) -> tuple[int, dict]:
 def test_every_submission_is_scored_against_one_reference(subs, tmp_path, capsys):
     """A submission that ships its own dataset (answers equal to its labels) ranked #1 with
     1.000; now it is rejected, saying what it was made on, and every row names its dataset."""
-    from failbench_hf.build.emit import write_dataset
-    from failbench_hf.leaderboard import leaderboard_reference
     from rowfactory import small_benchmark
+
+    from failbench_hf.builder.emit import write_dataset
+    from failbench_hf.results.leaderboard import leaderboard_reference
 
     root = tmp_path / "subs"
     shutil.copytree(subs[0] / "subs", root)
@@ -398,7 +399,11 @@ def test_every_submission_is_scored_against_one_reference(subs, tmp_path, capsys
 
 
 def test_eval_results_name_the_hub_dataset_and_commit_scored(tmp_path):
-    from failbench_hf.leaderboard import Leaderboard, eval_results_target, write_eval_results
+    from failbench_hf.results.leaderboard import (
+        Leaderboard,
+        eval_results_target,
+        write_eval_results,
+    )
 
     row = {
         "kind": "submission",
@@ -491,7 +496,7 @@ def test_seeded_submission_fuzz_only_gives_problems(subs, tmp_path):
     validator names a problem or accepts it, never raises, never falls to the board's guard."""
     import random
 
-    from failbench_hf.leaderboard import leaderboard_reference
+    from failbench_hf.results.leaderboard import leaderboard_reference
 
     rng = random.Random(SUBMISSION_SEED)
     reference = leaderboard_reference("mini")

@@ -181,9 +181,9 @@ def test_the_staged_space_serves_and_computes_failbench_scores_numbers(tmp_path,
     import signal
     import time
 
-    from failbench_hf.build.mini import ensure_mini_dataset
     from minirun import make_run
 
+    from failbench_hf.builder.mini import ensure_mini_dataset
     from failbench_hf.cli import main
     from failbench_hf.labels import join_path, score_joined
     from failbench_hf.scoring import score
@@ -298,7 +298,7 @@ def test_the_cards_decoding_snippet_runs_on_a_build():
     so by name."""
     import importlib.util
 
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     card = (REPO / "dataset_card" / "README.md").read_text()
     snippet = re.search(r"To decode,.*?```python\n(.*?)```", card, re.S).group(1)
@@ -324,9 +324,10 @@ def test_the_space_reads_a_hub_reference_pinned_to_its_commit(tmp_path):
     """The Space's default reference is a Hub dataset: read from a loopback Hub
     (tests/hubserver.py) through the Space's own huggingface_hub, in the Space's venv, it
     gives the dataset's ids, subsets and labels, named with the commit main pointed at."""
-    from failbench_hf.build.mini import ensure_mini_dataset
-    from failbench_hf.leaderboard import leaderboard_reference
     from hubserver import FakeHub
+
+    from failbench_hf.builder.mini import ensure_mini_dataset
+    from failbench_hf.results.leaderboard import leaderboard_reference
 
     python = _space_python()
     staged = stage_metric(tmp_path / "failbench_ba", "someone/failbench_ba")

@@ -83,7 +83,7 @@ def _parquet_files(spec: str, revision: str | None) -> tuple[str, list[str]]:
     the commit ``revision`` (default ``main``) points at; its shards are downloaded once into
     the Hugging Face cache."""
     if spec == "mini":
-        from failbench_hf.build.mini import ensure_mini_dataset  # only from a checkout
+        from failbench_hf.builder.mini import ensure_mini_dataset  # only from a checkout
 
         spec = str(ensure_mini_dataset())
     folder = Path(spec).expanduser()
