@@ -43,18 +43,29 @@ Evidence (each assumption -> where it rests):
   ``positronic/gui/eval.py`` (``Stalled`` added in 96e9fac, 2025-12-04, removed in 24507ca,
   2026-06-15, so it spans the v1.0 collection). Every outcome but ``Success`` is a failure; the
   paper's table builder counts "Safety OR Stalled" among failures (third-party id 71280435675).
-* ``static.json`` keys (``model``, ``task``, ``eval.outcome``, ``eval.object``,
-  ``eval.external_camera``): ``utilities/release_phail.py`` ``REQUIRED_FIELDS`` and
-  ``positronic/gui/eval.py``; filter ``model == "openpi"``: dossier group 1 section 4.
-* Still a guess: the video signal names ``image.exterior`` / ``image.wrist`` (dossier: inferred
-  from the current rig config, not seen on v1.0 files), and the nested ``{"eval": {...}}``
-  spelling of static keys (accepted, never seen).
+* ``static.json`` keys. Upstream requires only ``model``, ``eval.object``,
+  ``eval.successful_items`` and ``eval.total_items`` (``REQUIRED_FIELDS`` in
+  ``utilities/release_phail.py``, 498ef5e0 L43 and 06183c50); ``eval.external_camera`` is written
+  only when the camera is known (``positronic/gui/eval.py`` L372), and the release's ledger
+  (phail-paper ``build/data_audit/README.md``, third-party id 80059214728) lists it as
+  ``"left" | "right" | ""``. This adapter requires ``model`` and ``eval.object`` as upstream does,
+  plus the two it cannot do without: ``eval.outcome`` (the label; the ledger's schema has it on
+  every inference record, its ``build_index.py`` derives Pass / Fail / Safety from it) and
+  ``task`` (the instruction; the ledger lists it among the fields baked at release). The item
+  counts are never read (they reveal the label); ``eval.external_camera`` and ``variant`` are
+  optional. Filter ``model == "openpi"``: the ledger's ``raw_model_type`` for openpi rollouts.
+* Video signals ``image.exterior`` / ``image.wrist`` (``image.exterior.mp4`` + ``.frames.parquet``,
+  both on every inference episode): the ledger's file table (id 80059214728) [confirmed]. Pool
+  size: the ledger counts 129 openpi rollouts in v1.0 (13 Pass, 112 Fail, 4 Safety), where
+  "Fail" folds every outcome but Success and Safety (``_status_for`` in its ``build_index.py``).
+* Still a guess: the nested ``{"eval": {...}}`` spelling of static keys (accepted, never seen);
+  the frame size (hd720 per the rig config, not seen on v1.0 files).
 
 Label mapping (``OUTCOMES``): ``Success`` is a success; the other five are failures with the raw
-class kept as the failure type. (The paper's ledger gives 524 available rollouts, 493 failures +
-31 successes, while its text says the inference split holds only 13 successes, all of them
-taken; the sampling rule, ``build/rules/phail.py``, follows the text and refuses a pool with
-more than 13 successes.) An openpi episode without ``eval.outcome`` or with another value is an
+class kept as the failure type. (The paper's 524 available, 493 failures + 31 successes, is the
+whole inference split, all four policies: the ledger's 129 + 128 + 151 + 116 rollouts and
+13 + 10 + 8 + 0 passes. Its text's 13 successes are openpi's; the sampling rule,
+``build/rules/phail.py``, refuses a pool with more than 13.) An openpi episode without ``eval.outcome`` or with another value is an
 error naming the episode. Views: ``image.exterior.mp4`` (external) and ``image.wrist.mp4``
 (wrist). Item category = ``eval.object``; the instruction is ``task``, which names the items and
 totes, never the outcome. Partial-progress counts (``eval.successful_items``) reveal the label

@@ -96,9 +96,15 @@ def test_full_hub_mirror_layout_rule_counts_and_determinism(full_pool, full_root
     assert {c.attributes["layout"] for c in full_pool} == {"inference"}
     assert Counter(c.raw_label for c in full_pool)["Stalled"] == 1
     rule, sel = support.select_registry_counts(NAME, full_pool, 0)
-    per_cat = Counter(c.task for c in sel if c.label == 0)
-    assert sorted(per_cat.values()) == [7, 20, 20, 20]
-    assert per_cat["Scissors"] == 20  # includes the episode whose category an edit corrected
+    # The v1.0 split's ledger counts: 129 openpi rollouts, 13 Pass, 4 Safety, 112 Fail.
+    assert len(full_pool) == 129
+    assert Counter(c.raw_label for c in full_pool)["Safety"] == 4
+    # Each category is filled to 20 samples: its successes, then failures.
+    per_cat = Counter(c.task for c in sel)
+    assert per_cat == dict.fromkeys(per_cat, 20) and len(per_cat) == 4
+    assert Counter(c.label for c in sel) == {0: 67, 1: 13}
+    scissors = [c for c in full_pool if c.attributes["edited"] and c.task == "Scissors"]
+    assert scissors  # the episode whose category an edit corrected counts as Scissors
     support.assert_seeded(rule, full_pool, sel, 0, 3)
     gone = next(c for c in sel if c.task == "Towels" and c.label == 0)
     support.assert_exclusion_replaced(rule, full_pool, sel, gone)
@@ -126,7 +132,12 @@ def test_both_layouts_give_the_same_pool(mini_root):
 
 def test_shortfall_error(full_pool):
     no_scissors = [c for c in full_pool if c.task != "Scissors" or c.label == 1]
-    support.assert_shortfall(NAME, no_scissors, "failures in all: wanted 67, pool has 47")
+    support.assert_shortfall(
+        NAME,
+        no_scissors,
+        "failures in all: wanted 67, pool has 50",
+        "failure/Scissors (fills its category to 20): wanted 17, pool has 0",
+    )
     fewer_successes = [c for c in full_pool if not (c.label == 1 and c.task == "Batteries")]
     support.assert_shortfall(NAME, fewer_successes, "success")
 
