@@ -51,9 +51,12 @@ Evidence (each assumption -> where it rests):
   (also aliang8/reward_fm) reads ``real_data/<folder>/videos/color.mp4``; its
   ``FOLDER_TO_TASK_NAME`` lists the 30 real folder names (the fixture uses them).
 * All 30 real episodes are failures: the paper's appendix A and the REFLECT paper.
-* Still a guess: the frame rate of chunk episodes (30 fps, the camera's usual rate; nothing next
-  to the frames records it), the chunk codec (any Pillow-readable image is accepted), and which
-  form the host's current ``real_data.zip`` holds (all three are read).
+* Still a guess: the frame rate of chunk episodes (30 fps; issue 18's audit says the colour
+  folder holds the chunks plus ``.zarray`` at 30 fps, but no stored copy of a real listing was
+  found: searched find_string ``videos/0/0/color``, ``color/.zarray``,
+  ``reflect_dataset/real_data`` and the code search "REFLECT real_world videos color zarr
+  .zarray fps"), the chunk codec (any Pillow-readable image is accepted), and which form the
+  host's current ``real_data.zip`` holds (all three are read, with or without ``.zarray``).
 """
 
 from __future__ import annotations

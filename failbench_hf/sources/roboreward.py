@@ -53,7 +53,11 @@ Evidence:
   (dossier group 2, section 3) [confirmed];
 * clip names, the ``_attempt_1_score_<S>`` suffix and ``robo_arena/<uuid>_<L>_<camera>.mp4``: real
   test URLs at revision d69d5b92 (third-party, find_string id 72536531286) and a format note
-  (id 60112308507: 320x192, 10 fps, truncated to 10/30/50/70 % by score) [confirmed];
+  (id 60112308507: 320x192, 10 fps, truncated to 10/30/50/70 % by score) [confirmed]; the
+  same real test list shows an original scored 1 (``austin_sirius_..._index_527.mp4``) and a
+  third name form ``..._index_<N>_<k>.mp4`` (``..._index_342_1.mp4``, scored 3): nothing here
+  reads a score or a form from a name, so both are read as any clip [confirmed; what ``<k>``
+  counts is unknown];
 * RoboArena's 512x288 originals: pranavatreya/roboarena_evaluator evaluation_client/main.py
   [confirmed];
 * the score -> label mapping and the exclusions: the FailBench paper [confirmed];

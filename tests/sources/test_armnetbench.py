@@ -37,17 +37,17 @@ def test_label_and_policy_mapping():
     assert map_success_class("suboptimal", "x") is None
     with pytest.raises(SourceFormatError, match="unknown success_class 'partial'"):
         map_success_class("partial", "meta/episodes (episode 3)")
-    assert is_pi05("pi05", "") and is_pi05("PI0.5", None) and not is_pi05("pi0", "x/pi05")
+    assert is_pi05("pi0.5", "") and is_pi05("PI0.5", None) and not is_pi05("pi0", "x/pi05")
     assert is_pi05("", "armnet/pi05_block_stack") and not is_pi05(None, "armnet/pi0_block")
 
 
 def test_mini_pool_and_filters(mini_root):
     pool = support.read_pool(NAME, mini_root)
     assert Counter(c.label for c in pool) == {0: 2, 1: 2}
-    assert {c.attributes["policy_type"] for c in pool} == {"pi05"}
+    assert {c.attributes["policy_type"] for c in pool} == {"pi0.5"}
     assert {c.attributes["layout"] for c in pool} == {"single_arm", "bimanual"}
     rows = pq.read_table(_episode_table(mini_root)).to_pylist()
-    assert {r["policy_type"] for r in rows} >= {"teleoperated", "act", "pi05"}
+    assert {r["policy_type"] for r in rows} >= {"teleoperated", "act", "pi0.5"}
     assert "suboptimal" in {r["success_class"] for r in rows}
     assert "suboptimal" not in {c.raw_label for c in pool}
 
@@ -84,7 +84,7 @@ def test_v3_cut_returns_exactly_one_episode(mini_root):
 def test_v21_layout(tmp_path):
     eps = [
         {"task": "Fold it.", "success_class": c, "policy_type": p, "policy_repo_id": ""}
-        for c, p in (("failure", "pi05"), ("successful", "pi05"), ("successful", "teleoperated"))
+        for c, p in (("failure", "pi0.5"), ("successful", "pi0.5"), ("successful", "teleoperated"))
     ]
     write_dataset(tmp_path / NAME / "bimanual_v21", "bimanual", eps, version="v2.1")
     pool = support.read_pool(NAME, tmp_path)
@@ -119,7 +119,7 @@ def test_shortfall_error(full_pool):
 def test_bad_inputs(mini_root):
     table = _episode_table(mini_root)
     rows = pq.read_table(table).to_pylist()
-    target = next(r for r in rows if r["policy_type"] == "pi05")
+    target = next(r for r in rows if r["policy_type"] == "pi0.5")
     target["success_class"] = "meh"
     pq.write_table(pa.Table.from_pylist(rows), table)
     support.read_fails(
@@ -180,7 +180,7 @@ def test_info_json_values_of_the_wrong_type(mini_root, edit, why):
 def test_episode_location_of_the_wrong_type(mini_root):
     table = _episode_table(mini_root)
     rows = pq.read_table(table).to_pylist()
-    target = next(r for r in rows if r["policy_type"] == "pi05")
+    target = next(r for r in rows if r["policy_type"] == "pi0.5")
     target["videos/observation.images.top/from_timestamp"] = float("inf")
     pq.write_table(pa.Table.from_pylist(rows), table)
     support.read_fails(NAME, mini_root, r"from_timestamp inf < to_timestamp")
@@ -192,7 +192,7 @@ def test_no_pi05_rollout_is_an_error_naming_the_policies(mini_root):
     table = _episode_table(mini_root)
     rows = pq.read_table(table).to_pylist()
     for r in rows:
-        if r["policy_type"] == "pi05":
+        if r["policy_type"] == "pi0.5":
             r["policy_type"] = "pi-zero-five"
     pq.write_table(pa.Table.from_pylist(rows), table)
     support.read_fails(NAME, mini_root, rf"{SINGLE}/meta/episodes.*no labelled pi0.5.*pi-zero-five")

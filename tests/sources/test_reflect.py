@@ -240,7 +240,12 @@ def test_frame_chunk_errors(mini_root):
     support.read_fails(NAME, mini_root, r"color/3\.0\.0\.0: missing frame 3 of 8")
     (src / "real_data.zip").write_bytes(good)
     # without one, the chunk files must run 0 .. T-1
-    _rezip(mini_root, lambda n, d: None if n.endswith("putAppleBowl1/videos/color/2.0.0.0") else d)
+    _rezip(
+        mini_root,
+        lambda n, d: (
+            None if n.endswith(("putAppleBowl1/videos/color/2.0.0.0", "color/.zarray")) else d
+        ),
+    )
     support.read_fails(NAME, mini_root, r"putAppleBowl1/videos/color/2\.0\.0\.0: missing frame 2")
     (src / "real_data.zip").write_bytes(good)
     _rezip(
