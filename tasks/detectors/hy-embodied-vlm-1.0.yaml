@@ -1,5 +1,7 @@
-# Hy-Embodied-VLM-1.0 (the paper's name; the public release is Tencent-Hunyuan/Hy-Embodied-RxBrain-1.0,
-# ~6.2B): trained for embodied work, not failure detection; generic FailBench protocol.
+# Hy-Embodied-VLM-1.0 (the paper's name) = Hy-Embodied-RxBrain-1.0 (~6.2B), Hub id
+# tencent/Hy-Embodied-RxBrain-1.0 (as in paper_panel.csv): the download table of its code
+# repository's README (GitHub Tencent-Hunyuan/Hy-Embodied-RxBrain-1.0@21c5ecc). Trained for
+# embodied work, not failure detection; generic FailBench protocol.
 detector: hy-embodied-vlm-1.0
 paper_name: Hy-Embodied-VLM-1.0
 family: embodied
@@ -22,5 +24,8 @@ generation:
   max_new_tokens: 8192
 prompt_provenance: Generic FailBench prompt; no failure-detection prompt is published (dossier B6).
 notes: >-
-  The Hub id is inferred from the GitHub repository name and is not verified; override with
-  --model-args model=ID. Decoding follows the HY-Embodied README's deterministic-leaning 0.05.
+  Hub id tencent/Hy-Embodied-RxBrain-1.0 from the release README's download table (the GitHub
+  repository is Tencent-Hunyuan/Hy-Embodied-RxBrain-1.0; the Hub organisation is tencent). That
+  the paper's "Hy-Embodied-VLM-1.0" is this checkpoint is inferred (the only Hy-Embodied 1.0
+  release with VQA). The README runs it through its own vqa_inference.py, not AutoModel: loading
+  through transformers is unverified. Decoding follows the HY-Embodied README's 0.05.
