@@ -27,16 +27,25 @@ parser:
   polarity: yes_is_success
   mode: first_token
 prompt_provenance: >-
-  NOT the published question. The official path sends the dataset's own "Failure detection"
-  question verbatim (test_qa_realworld, its <video> prefix removed); its wording and polarity
-  are not in the stored material (dossier B4 and C4). This question is a stand-in with a stated
-  polarity (yes = success) so the parser is consistent with it; replace the template and the
-  parser's polarity with the dataset's question once extracted. The images-then-question
-  layout, 512x512 resizing, detail low and the bare question are official: for RoboFAC-7B the
-  official evaluator appends no format hint, so the stand-in carries none ("Answer Yes or No"
-  would be one).
+  NOT the published question. The official path (MINT-SJTU/RoboFAC@feb60e3
+  evaluation/eval.py) sends the dataset's own "Failure detection" human turn, its 8-character
+  "<image>\n" prefix cut (question[8:]), with no format hint for RoboFAC models; the stored copy
+  of a real record (third-party id 74075529181) elides that question's wording, so it is not
+  reproduced here. Its polarity is confirmed: success records answer "Yes.", failures "No."
+  (the same note's MCQ copy offers [A.Yes; B.No] with B right for all 960 failure videos), so
+  yes = success, as this stand-in asks. The images-then-question layout, 512x512 JPEG
+  image_url parts with detail "low" (eval_utils.py video_to_api_input: cv2.resize to 512x512,
+  cv2.imencode .jpg) and the bare question are official.
 notes: >-
-  Frames: the official evaluation takes every 30th frame (1 fps at 30 Hz); FailBench gives its
-  uniform 32 per view. Decoding: temperature 0 for reproducibility, a recorded deviation from the
-  official path, which leaves temperature and max_tokens unset. Start the server with
+  Parser differs from the official scorer, on purpose. eval.py scores detection by containment
+  against the reference, `1 if pred.lower() in ref.lower()`, with references "Yes." / "No.".
+  For the answers the model was trained to give ("Yes." / "No.", any case) that rule and the
+  first_token parser here agree. They differ only off-format: a reply such as "Yes, the robot
+  ..." is wrong under containment for either reference, and read as yes here; an empty reply
+  is "correct" under containment for every reference ('' is in every string), and invalid
+  here. FailBench needs a verdict per answer, independent of the label, which containment
+  (defined against the reference) cannot give without reading the label. Frames: the official
+  evaluation takes every 30th frame (1 fps at 30 Hz); FailBench gives its uniform 32 per view.
+  Decoding: temperature 0 for reproducibility, a recorded deviation from the official path,
+  which leaves temperature and max_tokens unset. Start the server with
   `python -m vllm.entrypoints.openai.api_server --model MINT-SJTU/RoboFAC-7B` and set base_url.
