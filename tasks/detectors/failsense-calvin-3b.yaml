@@ -31,8 +31,12 @@ parser:
   failure_tokens: [fail, "0", failure]
 prompt_provenance: >-
   Verbatim from src/i_failsense/model.py (process_input) in the stored fork
-  fabianandresgrob/I-FailSense: the image tokens, then "evaluate en " and the task. The token
-  mapping (success/1/pass -> success, fail/0/failure -> failure) is the official VLM vote.
+  fabianandresgrob/I-FailSense@146cfde: the image tokens joined by spaces, then " evaluate en "
+  and the task. What the backend hands the PaliGemma processor is token-for-token the ids of
+  that official string through the same processor call (tests/models/test_adapters.py, on the
+  tiny PaliGemma2 with its own small tokenizer, not Gemma's; the training collate's form with
+  no spaces gives other ids, so the check can fail). The token mapping (success/1/pass ->
+  success, fail/0/failure -> failure) is the official VLM vote.
 notes: >-
   Only the VLM-token path is reproduced: the official prediction also votes with three FS heads
   (attention pooling + MLP on middle-to-last layers), whose weights are not public (dossier B5,

@@ -66,8 +66,29 @@ def test_adapter_is_loaded_and_merged(family_dir, adapter_dir) -> None:
             b.close()
 
 
-def test_failsense_yaml_runs_with_its_adapter(family_dir, adapter_dir, tmp_path) -> None:
+def official_failsense_ids(processor, n_images: int, task: str) -> list[int]:
+    """I-FailSense's own input for ``n_images`` images and ``task``: its prompt string
+    (fabianandresgrob/I-FailSense@146cfde ``src/i_failsense/model.py`` ``process_input``:
+    ``" ".join(["<image>"] * n) + " evaluate en " + task``), tokenised by the PaliGemma processor
+    as its ``extract_features`` calls it (``processor(text=..., images=..., return_tensors="pt",
+    padding="longest")``). Token ids do not depend on the pixels, so blank images stand in."""
+    from PIL import Image
+
+    prompt = " ".join(["<image>"] * n_images) + " evaluate en " + task
+    images = [Image.new("RGB", (32, 32)) for _ in range(n_images)]
+    out = processor(text=[prompt], images=[images], return_tensors="pt", padding="longest")
+    return out["input_ids"][0].tolist()
+
+
+def test_failsense_yaml_runs_with_its_adapter(family_dir, adapter_dir, tmp_path, monkeypatch):
+    import datasets
+
+    from failbench_hf.build.mini import ensure_mini_dataset
+
+    from .shown import Capture
+
     base = family_dir("paligemma2").path
+    capture = Capture().install(monkeypatch)
     out = tmp_path / "run"
     args = f"model={base},adapter={adapter_dir},device=cpu,dtype=float32"
     code = main(
@@ -80,6 +101,23 @@ def test_failsense_yaml_runs_with_its_adapter(family_dir, adapter_dir, tmp_path)
     assert len(records) == 6 and all(r.output_tokens == 1 for r in records)  # one greedy token
     backend = json.loads((out / "config.json").read_text())["backend"]
     assert backend["adapter"] == str(adapter_dir) and backend["prompt_format"] == "plain"
+    # Token for token, what the processor was given is what I-FailSense itself builds.
+    rows = {
+        r["sample_id"]: r for r in datasets.load_dataset(str(ensure_mini_dataset()), split="test")
+    }
+    assert capture.batches
+    for batch in capture.batches:
+        image_token = batch.processor.tokenizer.convert_tokens_to_ids("<image>")
+        seq = batch.processor.image_seq_length
+        for sid, ids, mask in zip(
+            batch.sample_ids, batch.inputs["input_ids"], batch.inputs["attention_mask"], strict=True
+        ):
+            got = [t for t, m in zip(ids.tolist(), mask.tolist(), strict=True) if m]
+            n_images = got.count(image_token) // seq
+            views = rows[sid]["views"]
+            assert n_images == sum(32 if v["media"] == "video" else 2 for v in views), sid
+            want = official_failsense_ids(batch.processor, n_images, rows[sid]["instruction"])
+            assert got == want, sid
 
 
 def test_an_adapter_without_peft_names_the_extra_and_the_merged_form(
