@@ -33,13 +33,21 @@ parser:
   category_tag: category
 prompt_provenance: >-
   NOT the published prompt. Guardian's prompt is the first human turn of
-  internVL_dataset_execution_thinking.jsonl in its datasets, which is not in the stored
-  material (dossier B1, open question C1). This template is a reconstruction from the model
-  card's description of the task and the trained output format; freeze the real template from
-  the JSONL before reporting Guardian numbers. Parsing is the dossier's rule (first
-  <answer> True|False </answer>, else <category> success </category>, else invalid), read
-  strictly: the category fallback applies only when there is no <answer> block at all, so an
-  <answer> holding anything but True/False is invalid.
+  internVL_dataset_execution_thinking.jsonl (paulpacaud/ur5fail_test_dataset@fedfcb33), and its
+  text could not be read: the stored material has only listings of that file (third-party ids
+  72380384018: 331,829 bytes, blob c1cda535; 72254189253: 140 rows, 840 image references), not
+  its lines. Searched: find_string "internVL_dataset_execution_thinking", "guardian.verify_subtask",
+  "def verify_subtask", "subtask was successfully executed"; the code search for Guardian's
+  execution-verification prompt; find_repos "paulpacaud" (no Guardian repository stored). This
+  template is a reconstruction from the model cards; freeze the real one from the JSONL before
+  reporting Guardian numbers. What the guardian-vanilla card (third-party id 76047557869) does
+  fix, and where this template differs: execution verification takes the task AND the subtask
+  instruction (FailBench has only the task, so the subtask is not sent), and its images come
+  as all start views then all end views ([start_left, start_right, start_wrist, end_left, ...];
+  2, 6 or 8 images), where FailBench sends each viewpoint's start and end together under a
+  header. Parsing is the dossier's rule (first <answer> True|False </answer>, else <category>
+  success </category>, else invalid), read strictly: the category fallback applies only when
+  there is no <answer> block at all, so an <answer> holding anything but True/False is invalid.
 notes: >-
   Guardian was trained as a LoRA (rank 16, LLM only), but the published checkpoint
   (paulpacaud/guardian-thinking, 7 safetensors shards, 31.78 GB) has it merged, so no adapter is
