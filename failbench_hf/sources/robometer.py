@@ -29,13 +29,17 @@ Label mapping and filters (appendix A), each written once below:
   the wrist copies are dropped. Robometer's MIT loader gives every camera file its own episode
   index (``<config>/shard_XXXX/episode_XXXXXX/<task>_{ext,wrist}.mp4``, the ``ext`` file first)
   and writes the table with ``imap_unordered`` on 4 workers, and the export renames the clips
-  ``video_*.mp4``: neither row order nor ``file_name`` tells the copies apart. So every MIT row
-  must carry its camera in a column naming the converter's path (:data:`_VIEW_COLUMNS`:
-  ``frames``, ``original_path``, ...); where that path also carries ``episode_<n>``, each wrist
-  row must sit at the index after an ``ext`` row of the same task and label (a pair that
-  disagrees is an error). A table without such a column is an error saying what is missing and
-  where to get it (the raw RBM repo ``jesbu1/rfm_new_mit_franka_rfm`` keeps the paths; its
-  ``_nowrist`` twin holds the ext rows only), never a guess from row order.
+  ``video_*.mp4`` and keeps only ``file_name`` / ``quality_label`` / ``id`` / ``task`` /
+  ``data_source`` / ``is_robot`` / ``partial_success``: neither row order nor ``file_name`` tells
+  the copies apart. The camera is read from the RBM table the export was made from, the Hub
+  repo ``jesbu1/rfm_new_mit_franka_rfm`` (its parquet files, with ``id`` and the ``frames`` path
+  that names the camera), downloaded beside ``train/`` as :data:`RBM_MIT_FOLDER`, and joined to
+  the export's rows on ``id``. A row that itself carries such a path (a column of
+  :data:`_VIEW_COLUMNS`, as an export that kept ``frames`` would) is read from it. Where the
+  path also carries ``episode_<n>``, each wrist row must sit at the index after an ``ext`` row
+  of the same task and label (a pair that disagrees is an error). An MIT row whose camera is
+  found neither way is an error saying what to download, never a guess from row order. (The
+  ``_nowrist`` twin cannot serve: it is another conversion, so its ``id`` UUIDs are its own.)
 * The one rig with a moving camera is dropped. The paper does not name it and no source documents
   it; :data:`MOVING_CAMERA_RIG` is INFERRED to be USC xArm (its loader falls back to the
   ``hand_rgb`` wrist camera, and dropping it brings the failure count closest to the paper's 111).
@@ -62,8 +66,12 @@ Evidence:
 * MIT copies: robometer/robometer@c7f38e2 ``dataset_upload/dataset_loaders/new_mit_franka_loader.py``
   (one episode index per ``<ts>_{ext,wrist}.mp4`` file, ext before wrist in sorted order,
   ``<task>_{view}.mp4`` under ``shard_XXXX/episode_XXXXXX/``, ``imap_unordered`` on the worker
-  pool) [confirmed, read]; that the OOD export keeps a column with that path: [GUESS, not seen;
-  without it the adapter stops with an error saying what to add];
+  pool) [confirmed, read]; the export's columns: its own loader of the real export reads
+  ``file_name`` / ``video_file_name``, ``id``, ``task`` / ``language_instruction``,
+  ``is_robot``, ``quality_label``, ``partial_success`` and nothing naming a camera (third-party
+  id 63293090299) and the indexed ``meta/info.json`` lists the same features [confirmed: no
+  camera column]; that the export kept the RBM table's ``id`` for each row (so the join finds
+  it): [GUESS; the RBM ids are made per conversion, and a mismatch is an error saying so];
 * label spellings ``success`` (export) / ``successful`` (RBM repos) and the tiers: the loaders
   and the export (dossier group 2) [confirmed];
 * the moving-camera rig (:data:`MOVING_CAMERA_RIG`): [GUESS, see above].
@@ -142,6 +150,10 @@ WRIST_DUPLICATE_RIG = "mit_franka"
 MOVING_CAMERA_RIG = "usc_xarm"  # INFERRED, see the module docstring
 
 _VIEW_COLUMNS = ("frames", "original_path", "source_path", "video_file_name", "file_name")
+# The RBM repo of the MIT rig (Hub jesbu1/rfm_new_mit_franka_rfm), downloaded beside train/: its
+# parquet tables map each row's id to the converter's <task>_{ext,wrist}.mp4 path.
+RBM_MIT_REPO = "jesbu1/rfm_new_mit_franka_rfm"
+RBM_MIT_FOLDER = "rfm_new_mit_franka_rfm"
 _VIEW_TOKEN_RE = re.compile(r"(?:^|[/_.\-])(ext|wrist)(?:[/_.\-]|$)")
 _EPISODE_RE = re.compile(r"(?:^|/)episode_(\d+)(?:/|$)")
 _REQUIRED = ("file_name", "quality_label", "task")
@@ -223,19 +235,58 @@ def _view_token(row: Mapping[str, Any]) -> tuple[str, int | None] | None:
     return None
 
 
-def _external_rows(path: Path, rows: list[dict[str, Any]]) -> list[tuple[int, dict[str, Any]]]:
+def rbm_mit_frames(source_dir: Path) -> dict[str, str] | None:
+    """``id`` -> ``frames`` path of the MIT rig's RBM table (:data:`RBM_MIT_FOLDER`), or None
+    when that folder is absent."""
+    folder = source_dir / RBM_MIT_FOLDER
+    if not folder.is_dir():
+        return None
+    tables = sorted(p for p in folder.rglob("*.parquet") if is_regular_file(p))
+    if not tables:
+        raise SourceFormatError(
+            folder, f"holds no parquet table: expected the {RBM_MIT_REPO} dataset's files"
+        )
+    out: dict[str, str] = {}
+    for table in tables:
+        for n, row in enumerate(read_table(table, ("id", "frames"), "RBM table")):
+            at = f"{table}: row {n}"
+            uid = _values.text(row["id"], "id", at)
+            frames = _values.text(row["frames"], "frames", at, max_len=1024)
+            if out.setdefault(uid, frames) != frames:
+                raise SourceFormatError(at, f"id {uid!r} names two different frames paths")
+    return out
+
+
+def _external_rows(
+    path: Path, rows: list[dict[str, Any]], rbm: Mapping[str, str] | None
+) -> list[tuple[int, dict[str, Any]]]:
     """The MIT rows without their wrist copies (see the module docstring)."""
-    tokens = [_view_token(r) for r in rows]
+    tokens = []
+    for r in rows:
+        token = _view_token(r)
+        if token is None and rbm is not None and str(r.get("id")) in rbm:
+            token = _view_token({"frames": rbm[str(r.get("id"))]})
+        tokens.append(token)
     unmarked = [n for n, t in enumerate(tokens) if t is None]
     if unmarked:
+        first = rows[unmarked[0]]
+        if rbm is None:
+            why = (
+                f"and {RBM_MIT_FOLDER}/ (the RBM repo {RBM_MIT_REPO}, whose 'frames' paths name "
+                f"the camera of each id) is not beside train/: download it there"
+            )
+        else:
+            why = (
+                f"and their ids are not in {RBM_MIT_FOLDER}/ (the export's ids are not the RBM "
+                "repo's, or another revision was downloaded)"
+            )
         raise SourceFormatError(
             path,
             f"{len(unmarked)} of {len(rows)} MIT Franka rows (first: row {unmarked[0]}, "
-            f"{rows[unmarked[0]].get('file_name')!r}) carry no camera: the wrist copies must be "
-            f"dropped, and no column among {', '.join(_VIEW_COLUMNS)} names the converter's "
-            "<task>_ext.mp4 / <task>_wrist.mp4 path; row order cannot pair them (the table is "
-            "written by imap_unordered). Add the RBM 'frames' path of each row (from "
-            "jesbu1/rfm_new_mit_franka_rfm), or build from that repo's _nowrist twin",
+            f"{first.get('file_name')!r}, id {first.get('id')!r}) carry no camera: the wrist "
+            f"copies must be dropped, no column among {', '.join(_VIEW_COLUMNS)} names the "
+            f"converter's <task>_ext.mp4 / <task>_wrist.mp4 path, {why}; row order cannot pair "
+            "them (the table is written by imap_unordered)",
         )
     by_index = {t[1]: (n, rows[n]) for n, t in enumerate(tokens) if t and t[1] is not None}
     for n, t in enumerate(tokens):
@@ -287,7 +338,11 @@ def read(source_dir: Path) -> Iterator[Candidate]:
                 unknown.add(n)
         if rig == MOVING_CAMERA_RIG:
             continue
-        kept = _external_rows(path, rows) if rig == WRIST_DUPLICATE_RIG else list(enumerate(rows))
+        if rig == WRIST_DUPLICATE_RIG:
+            rbm = rbm_mit_frames(source_dir)
+            kept = _external_rows(path, rows, rbm)
+        else:
+            kept = list(enumerate(rows))
         for n, row in kept:
             quality = str(row["quality_label"]).strip().lower()
             if quality in DROPPED_LABELS or n in unknown:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from failbench_hf import sources
-from failbench_hf.sources.robometer import MOVING_CAMERA_RIG
+from failbench_hf.sources.robometer import MOVING_CAMERA_RIG, RBM_MIT_FOLDER
 
 from . import _support as support
 
@@ -26,18 +27,33 @@ def _table(root: Path, folder: str) -> Path:
     return root / NAME / "train" / folder / "metadata.parquet"
 
 
+def _rbm_table(root: Path) -> Path:
+    (path,) = (root / NAME / RBM_MIT_FOLDER).rglob("*.parquet")
+    return path
+
+
+def _frames_by_id(root: Path) -> dict[str, str]:
+    return {r["id"]: r["frames"] for r in pq.read_table(_rbm_table(root)).to_pylist()}
+
+
 def test_mini_pool_filters(mini_root):
     pool = support.read_pool(NAME, mini_root)
     assert Counter(c.label for c in pool) == {0: 2, 1: 2}
     keys = sorted(c.source_key for c in pool)
-    # MIT: the table is in completion order; its frames column says which rows are ext.
+    # MIT: the export's table is in completion order and names no camera (the real export's
+    # columns); the RBM repo's frames path, joined on id, says which rows are ext.
     mit = pq.read_table(_table(mini_root, "mit_franka")).to_pylist()
+    assert set(mit[0]) == {
+        "file_name", "quality_label", "id", "task", "data_source", "is_robot", "partial_success"
+    }  # fmt: skip
+    frames = _frames_by_id(mini_root)
     ext = sorted(
         f"mit_franka/{r['file_name']}"
         for r in mit
-        if r["frames"].endswith("_ext.mp4") and r["quality_label"] != "suboptimal"
+        if frames[r["id"]].endswith("_ext.mp4") and r["quality_label"] != "suboptimal"
     )
-    assert [r["frames"].endswith("_ext.mp4") for r in mit[::2]] != [True] * (len(mit) // 2)
+    is_ext = [frames[r["id"]].endswith("_ext.mp4") for r in mit[::2]]
+    assert is_ext != [True] * (len(mit) // 2)
     assert keys == sorted(ext + ["usc_koch/video_000000.mp4", "usc_koch/video_000002.mp4"])
     assert not any(c.attributes["rig"] == MOVING_CAMERA_RIG for c in pool)
     assert not any(c.raw_label == "suboptimal" for c in pool)
@@ -102,22 +118,42 @@ def test_views_and_instruction(mini_root):
         assert c.instruction == c.task
 
 
-def test_mit_rows_without_a_camera_column_are_an_error_not_a_guess(mini_copy):
+def test_mit_rows_without_the_rbm_repo_are_an_error_not_a_guess(mini_copy):
     # The export's video_*.mp4 names and its unordered rows cannot tell ext from wrist.
-    def edit(rows):
-        for r in rows:
-            del r["frames"]
-        return rows
-
-    support.edit_parquet(_table(mini_copy, "mit_franka"), edit, keep_schema=False)
+    shutil.rmtree(mini_copy / NAME / RBM_MIT_FOLDER)
     msg = str(support.read_fails(NAME, mini_copy))
     assert "6 of 6 MIT Franka rows" in msg and "carry no camera" in msg
     assert "imap_unordered" in msg and "jesbu1/rfm_new_mit_franka_rfm" in msg
+    assert "download it there" in msg
+
+
+def test_mit_ids_missing_from_the_rbm_repo_are_an_error(mini_copy):
+    def edit(rows):
+        return rows[1:]
+
+    support.edit_parquet(_rbm_table(mini_copy), edit)
+    msg = str(support.read_fails(NAME, mini_copy))
+    assert "1 of 6 MIT Franka rows" in msg and "ids are not in rfm_new_mit_franka_rfm/" in msg
+
+
+def test_a_camera_path_kept_in_the_export_is_read_from_the_row(mini_copy):
+    frames = _frames_by_id(mini_copy)
+    shutil.rmtree(mini_copy / NAME / RBM_MIT_FOLDER)
+
+    def edit(rows):
+        for r in rows:
+            r["frames"] = frames[r["id"]]
+        return rows
+
+    support.edit_parquet(_table(mini_copy, "mit_franka"), edit, keep_schema=False)
+    assert Counter(c.label for c in support.read_pool(NAME, mini_copy)) == {0: 2, 1: 2}
 
 
 def test_mit_ext_and_wrist_of_one_trajectory_must_agree(mini_copy):
+    frames = _frames_by_id(mini_copy)
+
     def edit(rows):
-        wrist = next(r for r in rows if r["frames"].endswith("_wrist.mp4"))
+        wrist = next(r for r in rows if frames[r["id"]].endswith("_wrist.mp4"))
         wrist["task"] = "a different task"
         return rows
 
