@@ -4,16 +4,22 @@ The package (``failbench score``, the runner, the leaderboard) and the ``failben
 module both call :func:`score`; the evaluate module reaches this file through a link, so the two
 cannot drift apart. Depends on numpy and the subset registry only.
 
-Rules (paper section 4.2 and DESIGN section 5):
+Rules (paper section 3, "Results", and the caption of its results table; DESIGN section 5):
 
 * per subset, balanced accuracy = mean of failure recall and success recall;
 * a subset whose references hold one class only (reflect) is scored by that class's recall, is
   left out of every macro, and still enters the micro score;
-* ``macro_ba`` averages the two-class subsets; ``macro_ba_real`` / ``macro_ba_sim`` average the
-  real / simulated ones (domain from the registry); ``micro_ba`` pools every sample;
-* an invalid prediction (-1, the parser could not read the answer) counts as wrong by default,
-  or is dropped with ``invalid="exclude"`` (the paper's "samples the model answered"); it is
-  always counted in ``n_invalid``.
+* ``macro_ba`` averages the two-class subsets ("the arithmetic mean of the subset scores");
+  ``macro_ba_real`` / ``macro_ba_sim`` average the real / simulated ones (domain from the
+  registry); ``micro_ba`` "pools every sample the model answered into a single balanced
+  accuracy" (the table's caption: "pools all answered samples");
+* an invalid prediction (-1, the parser could not read the answer) is not an answer. Under the
+  default policy, ``invalid="wrong"``, each score treats it as the paper defines that score: the
+  micro pools the answered samples, so it leaves invalid ones out; a subset's balanced accuracy
+  (and so every macro) counts it as wrong. The paper does not say how a subset cell treats an
+  unanswered sample; counting it wrong is FailBench's choice, so that a detector cannot raise a
+  cell by not answering. ``invalid="exclude"`` drops invalid predictions from every score.
+  Either way they are counted in ``n_invalid``.
 """
 
 from __future__ import annotations
@@ -128,8 +134,10 @@ def score(
         predictions: 0 failure, 1 success, -1 invalid (unparseable answer).
         references: 0 failure, 1 success.
         subsets: the subset name of each sample.
-        invalid: ``"wrong"`` (default) counts an invalid prediction as an error; ``"exclude"``
-            drops it before scoring and reports how many in ``n_excluded``.
+        invalid: ``"wrong"`` (default, the paper's definitions): an invalid prediction is an
+            error in each subset's score and the macros, and ``micro_ba`` pools only the
+            answered samples; ``"exclude"`` drops invalid predictions before every score and
+            reports how many in ``n_excluded``.
         bootstrap: number of bootstrap resamples for confidence intervals (0 = off). Samples are
             resampled with replacement within each (subset, class) stratum, so every resample has
             the class counts of the data and balanced accuracy stays defined; each score gets
@@ -162,7 +170,13 @@ def score(
 
     names = _ordered(set(subs))
     per_subset = {name: _counts(preds[subs == name], refs[subs == name]) for name in names}
-    point = _aggregate(per_subset, {k: np.asarray(v) for k, v in per_subset.items()})
+    # The micro pools answered samples only (under "exclude" every sample left is answered).
+    answered = {name: _answered_counts(preds[subs == name], refs[subs == name]) for name in names}
+    point = _aggregate(
+        per_subset,
+        {k: np.asarray(v) for k, v in per_subset.items()},
+        {k: np.asarray(v) for k, v in answered.items()},
+    )
     out.update({k: float(v) for k, v in point.items()})
     out["n_samples"] = int(preds.size)
     out["n_invalid"] = n_invalid
@@ -171,40 +185,56 @@ def score(
 
     if bootstrap:
         rng = np.random.default_rng(seed)
-        boot_counts = {
+        boot = {
             name: _bootstrap_counts(preds[subs == name], refs[subs == name], bootstrap, rng)
             for name in names
         }
-        dist = _aggregate(per_subset, boot_counts)
+        dist = _aggregate(
+            per_subset, {k: v[0] for k, v in boot.items()}, {k: v[1] for k, v in boot.items()}
+        )
         alpha = (1.0 - confidence) / 2.0
         for key, values in dist.items():
-            lo, hi = np.quantile(values, [alpha, 1.0 - alpha])
+            lo, hi = np.nanquantile(values, [alpha, 1.0 - alpha])
             out[f"{key}_ci_low"] = float(lo)
             out[f"{key}_ci_high"] = float(hi)
     return out
 
 
+def _answered_counts(preds: np.ndarray, refs: np.ndarray) -> tuple[int, int, int, int]:
+    """(failures caught, answered failures, successes cleared, answered successes)."""
+    caught, _, cleared, _ = _counts(preds, refs)
+    answered = preds != INVALID
+    return caught, int(np.sum(answered & (refs == 0))), cleared, int(np.sum(answered & (refs == 1)))
+
+
 def _bootstrap_counts(preds: np.ndarray, refs: np.ndarray, b: int, rng: np.random.Generator):
-    """Per-resample (caught, failures, cleared, successes) arrays for one subset."""
-    result = []
+    """Per-resample counts for one subset, from one set of draws: (caught, failures, cleared,
+    successes) and the same with only the answered samples counted (for the micro)."""
+    all_counts, answered_counts = [], []
     for cls in (0, 1):
-        correct = (preds[refs == cls] == cls).astype(np.int64)
-        n = correct.size
+        members = preds[refs == cls]
+        n = members.size
         if n == 0:
-            result += [np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)]
+            zeros = np.zeros(b, dtype=np.int64)
+            all_counts += [zeros, zeros]
+            answered_counts += [zeros, zeros]
             continue
         draws = rng.integers(0, n, size=(b, n))
-        result += [correct[draws].sum(axis=1), np.full(b, n, dtype=np.int64)]
-    return tuple(result)
+        correct = (members == cls).astype(np.int64)[draws].sum(axis=1)
+        all_counts += [correct, np.full(b, n, dtype=np.int64)]
+        answered_counts += [correct, (members != INVALID).astype(np.int64)[draws].sum(axis=1)]
+    return tuple(all_counts), tuple(answered_counts)
 
 
 def _aggregate(
-    observed: dict[str, tuple[int, int, int, int]], counts: dict
+    observed: dict[str, tuple[int, int, int, int]], counts: dict, answered: dict
 ) -> dict[str, np.ndarray]:
     """Every FailBench score from per-subset counts (scalars or per-resample arrays).
 
-    ``observed`` decides which subsets are two-class (from the data, not the resample), so a
-    subset never changes group between the point estimate and its bootstrap.
+    ``counts`` score the subsets and macros (an invalid is wrong), ``answered`` the micro (only
+    answered samples pooled). ``observed`` decides which subsets are two-class (from the data,
+    not the resample), so a subset never changes group between the point estimate and its
+    bootstrap. With no answered sample at all the micro is left out, as an empty group is.
     """
     out: dict[str, np.ndarray] = {}
     two_class = [s for s, (_, nf, _, ns) in observed.items() if nf > 0 and ns > 0]
@@ -217,8 +247,9 @@ def _aggregate(
         else:
             out[f"success_recall_{name}"] = value
     out.update(macro_averages({s: out[f"ba_{s}"] for s in two_class}))
-    pooled = [sum(np.asarray(counts[s][i]) for s in observed) for i in range(4)]
-    out["micro_ba"] = _ba_from_counts(*pooled)
+    pooled = [sum(np.asarray(answered[s][i]) for s in observed) for i in range(4)]
+    if int(np.max(pooled[1] + pooled[3])) > 0:
+        out["micro_ba"] = _ba_from_counts(*pooled)  # NaN for a resample with none answered
     return dict(sorted(out.items(), key=lambda kv: _key_order(kv[0])))
 
 

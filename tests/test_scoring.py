@@ -10,7 +10,8 @@ from failbench_hf.subsets import PAPER_ORDER, SUBSETS
 
 
 def brute_force(preds, refs, subs, exclude_invalid=False):
-    """The rules written out with plain loops, as a reference."""
+    """The rules written out with plain loops, as a reference: an invalid answer is wrong in a
+    subset's score, and the micro pools the answered samples (the paper's definitions)."""
     rows = [
         (p, r, s)
         for p, r, s in zip(preds, refs, subs, strict=True)
@@ -42,7 +43,7 @@ def brute_force(preds, refs, subs, exclude_invalid=False):
     sim = [s for s in two_class if SUBSETS[s].domain == "sim"]
     out["macro_ba_real"] = sum(out[f"ba_{s}"] for s in real) / len(real)
     out["macro_ba_sim"] = sum(out[f"ba_{s}"] for s in sim) / len(sim)
-    out["micro_ba"] = ba(rows)
+    out["micro_ba"] = ba([x for x in rows if x[0] != -1])
     return out
 
 
@@ -93,11 +94,25 @@ def test_reflect_is_failure_recall_out_of_macros_in_micro():
     assert "macro_ba_sim" not in got  # an empty group is left out
 
 
-def test_invalid_counts_as_wrong_by_default():
-    got = score([-1, 0, 1, 1], [0, 0, 1, 1], ["phail"] * 4)
-    assert got["ba_phail"] == 0.75 and got["n_invalid"] == 1
-    got = score([-1, 0, 1, 1], [0, 0, 1, 1], ["phail"] * 4, invalid="exclude")
-    assert got["ba_phail"] == 1.0 and got["n_excluded"] == 1
+def test_invalid_counts_as_wrong_in_cells_and_is_left_out_of_the_micro_by_default():
+    # Paper: a cell is the subset's balanced accuracy; the micro "pools every sample the model
+    # answered". An invalid answer is wrong in the cell and the macros, absent from the micro.
+    preds, refs = [-1, 0, 1, 1, -1, 1], [0, 0, 1, 1, 0, 1]
+    subs = ["phail"] * 4 + ["robofac"] * 2
+    got = score(preds, refs, subs)
+    assert got["ba_phail"] == 0.75 and got["ba_robofac"] == 0.5 and got["n_invalid"] == 2
+    assert got["macro_ba"] == pytest.approx(0.625)
+    assert got["micro_ba"] == 1.0  # the 4 answered samples are all right
+    assert got["n_samples"] == 6 and "n_excluded" not in got
+    got = score(preds, refs, subs, invalid="exclude")
+    assert got["ba_phail"] == 1.0 and got["micro_ba"] == 1.0 and got["n_excluded"] == 2
+
+
+def test_no_answered_sample_leaves_the_micro_out():
+    got = score([-1, -1], [0, 1], ["phail"] * 2)
+    assert got["ba_phail"] == 0.0 and "micro_ba" not in got and got["n_invalid"] == 2
+    boot = score([-1, -1, 0, 1], [0, 1, 0, 1], ["phail"] * 4, bootstrap=200, seed=1)
+    assert boot["micro_ba_ci_low"] <= boot["micro_ba"] <= boot["micro_ba_ci_high"]
 
 
 # The paper's per-subset table (tab:results-subsets) and its summary (tab:results): macro,
