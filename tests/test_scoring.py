@@ -428,3 +428,56 @@ def test_bootstrap_on_a_perfect_detector_is_a_point():
     refs = [0, 1] * 10
     got = score(refs, refs, ["robofac"] * 20, bootstrap=50)
     assert got["ba_robofac_ci_low"] == got["ba_robofac_ci_high"] == 1.0
+
+
+def test_paper_inconsistencies_doc():
+    """docs/paper_inconsistencies.md: every number it gives, recomputed from the paper's tables."""
+    import csv
+    from pathlib import Path
+
+    from failbench_hf.analysis import mcnemar_exact
+
+    root = Path(__file__).resolve().parents[1]
+    doc = (root / "docs" / "paper_inconsistencies.md").read_text(encoding="utf-8")
+    with (root / "failbench_hf" / "data" / "paper_panel.csv").open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 13
+    two_class = [s for s in PAPER_ORDER if s != "reflect"]
+    real = [s for s in two_class if SUBSETS[s].domain == "real"]
+    sim = [s for s in two_class if SUBSETS[s].domain == "sim"]
+    cell = {(r["model"], s): float(r[s]) for r in rows for s in PAPER_ORDER}
+    models = [r["model"] for r in rows]
+    # 1. the ur5fail slice mean; every other slice mean matches the printed row
+    printed = dict(zip(PAPER_ORDER, [0.57, 0.60, 0.61, 0.66, 0.52, 0.63, 0.61, 0.62, 0.66,
+                                     0.61, 0.72, 0.44, 0.63, 0.63], strict=True))  # fmt: skip
+    means = {s: float(np.mean([cell[m, s] for m in models])) for s in PAPER_ORDER}
+    assert [s for s in PAPER_ORDER if round(means[s], 2) != printed[s]] == ["ur5fail"]
+    assert f"{means['ur5fail']:.3f}" == "0.653" and "**0.653**" in doc
+    # 2. the crop table's fixes / breaks (rows in tab:crop order, reflect last)
+    fixes = [29, 41, 25, 58, 13, 8, 12, 11, 5, 12, 4, 3, 2, 2]
+    breaks = [23, 27, 31, 26, 9, 4, 9, 5, 9, 5, 2, 9, 1, 4]
+    assert (sum(fixes[:-1]), sum(breaks[:-1]), sum(fixes), sum(breaks)) == (223, 160, 225, 164)
+    assert f"{mcnemar_exact(225, 164):.4f}" == "0.0023" and "p = 0.0023" in doc
+    # 3. sim minus real, from the summary columns and from the cells
+    gap = np.mean([float(r["macro_ba_sim"]) - float(r["macro_ba_real"]) for r in rows]) * 100
+    gap_cells = 100 * np.mean(
+        [np.mean([cell[m, s] for s in sim]) - np.mean([cell[m, s] for s in real]) for m in models]
+    )
+    assert (f"{gap:.2f}", f"{gap_cells:.2f}") == ("1.46", "1.26")
+    assert "1.46 points" in doc and "1.26 points" in doc
+    # 4. dispersion at each level
+    real_cells = [cell[m, s] for m in models for s in real]
+    sim_cells = [cell[m, s] for m in models for s in sim]
+    real_macros = [float(r["macro_ba_real"]) for r in rows]
+    sim_macros = [float(r["macro_ba_sim"]) for r in rows]
+    got = [
+        np.var(real_cells), np.var(sim_cells), np.var(real_macros, ddof=1),
+        np.var(sim_macros, ddof=1), np.var(real_cells, ddof=1),
+    ]  # fmt: skip
+    assert [f"{v:.4f}" for v in got] == ["0.0137", "0.0108", "0.0074", "0.0089", "0.0138"]
+    assert "| cells (subset x model), population variance | 0.0137 | 0.0108 |" in doc
+    assert "| per-model macros, sample variance | 0.0074 | 0.0089 |" in doc
+    # 5. Guardian on ur5fail (70 failures, 69 successes): both printed values are reachable
+    assert f"{(51 / 70 + 52 / 69) / 2:.5f}" == "0.74110"
+    assert f"{(47 / 70 + 56 / 69) / 2:.5f}" == "0.74151"
+    assert (SUBSETS["ur5fail"].n_failure, SUBSETS["ur5fail"].n_success) == (70, 69)
