@@ -57,7 +57,7 @@ def test_unrecognised_values_are_all_listed_with_an_example(tmp_path, full_root,
     shutil.copytree(full_root / "armnetbench", root / "armnetbench")
     table = root / ARMNET_TABLE
     rows = pq.read_table(table).to_pylist()
-    pi05 = [r for r in rows if r["policy_type"] == "pi05"]
+    pi05 = [r for r in rows if r["policy_type"] == "pi0.5"]
     pi05[0]["success_class"] = "meh"
     pi05[1]["success_class"] = "partial"
     pi05[2]["success_class"] = "partial"

@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -203,135 +204,181 @@ def _qa_files(source_dir: Path) -> list[Path]:
     return files
 
 
+@dataclass
+class _Polarity:
+    """What 'Yes' means in the detection question, fixed by the first item read: every other
+    item must agree (``yes`` is the label 'Yes' stands for; ``file`` / ``vid`` name that item)."""
+
+    yes: int | None = None
+    file: str = ""
+    vid: str = ""
+
+    def check(self, yes: int, path: Path, vid: str, where: str) -> None:
+        if self.yes is None:
+            self.yes, self.file, self.vid = yes, str(path), vid
+        elif self.yes != yes:
+            raise SourceFormatError(
+                path,
+                f"{where}: 'Yes' means {'success' if yes else 'failure'} here but "
+                f"{'success' if self.yes else 'failure'} for {self.vid!r} in "
+                f"{self.file}: the {DETECTION!r} polarity must be the same for every item",
+            )
+
+
+def _label(item: Mapping[str, Any], where: str, path: Path, vid: str, polarity: _Polarity):
+    """(label, raw answer, failure type) of one QA record, or None when a value is not
+    recognised (listed by ``sources check``)."""
+    detection = _turns(item, DETECTION, where, path)
+    if detection is None:
+        raise SourceFormatError(path, f"{where}: no {DETECTION!r} QA")
+    question, answer = detection
+    yes = yes_means(question)
+    if yes is None:
+        raise SourceFormatError(
+            path,
+            f"{where}: cannot tell from the {DETECTION!r} question whether 'Yes' means "
+            f"success or failure: {question!r}",
+        )
+    polarity.check(yes, path, vid, where)
+    ans = _YES_NO.match(answer)
+    if ans is None:
+        unrecognised(f"{path}: {where}", f"{DETECTION!r} answer", answer, ("No", "Yes"))
+        return None
+    label = yes if ans[1].lower() == "yes" else 1 - yes
+    ftype = None
+    if label == 0:
+        ident = _turns(item, IDENTIFICATION, where, path)
+        if ident is None:
+            raise SourceFormatError(path, f"{where}: a failure without {IDENTIFICATION!r}")
+        ftype = failure_type_of(ident[1], where, path)
+        if ftype is None:
+            return None
+    return label, answer, ftype
+
+
+def _instruction(item: Mapping[str, Any], where: str, path: Path) -> str:
+    """The record's task-identification answer with any injected error stripped."""
+    task_id = _turns(item, TASK_ID, where, path)
+    if task_id is None or not task_id[1]:
+        raise SourceFormatError(path, f"{where}: no {TASK_ID!r} answer to instruct with")
+    instruction = strip_injected_error(task_id[1])
+    if not instruction or _LEAK_WORDS.search(instruction):
+        raise SourceFormatError(
+            path,
+            f"{where}: the {TASK_ID!r} answer {task_id[1]!r} still names an injected "
+            "error after stripping; refusing to use it as the instruction",
+        )
+    return instruction
+
+
+def _entry(path: Path, vid: str, item: Any, polarity: _Polarity) -> tuple[str, dict] | None:
+    """(episode key, entry) of one QA record, checked; None when a value is not recognised."""
+    where = f"video id {vid[:80]!r}"
+    _values.text(vid, "video id", f"{path}: {where}", max_len=200)
+    if not isinstance(item, Mapping) or not isinstance(item.get("video"), str):
+        raise SourceFormatError(path, f"{where}: expected an object with a 'video' path")
+    _values.text(item["video"], "video", f"{path}: {where}", max_len=1024)
+    qa_task = _values.text(item.get("task"), "task", f"{path}: {where}", required=False)
+    m = _VIDEO_PATH.search(item["video"].replace("\\", "/"))
+    if m is None:
+        raise SourceFormatError(
+            path,
+            f"{where}: video {item['video']!r}: expected a path ending in so100_<task>"
+            "_error/videos/<chunk>/observation.images.<cam>/episode_<n>.mp4",
+        )
+    labelled = _label(item, where, path, vid, polarity)
+    if labelled is None:
+        return None  # listed by `sources check`
+    label, answer, ftype = labelled
+    instruction = _instruction(item, where, path)
+    episode = f"episode_{int(m['ep']):06d}"
+    # Keyed by task, not by folder: every folder is named so100_<task>_error, successes
+    # included, and the key becomes the sample id and the media file names.
+    key = f"{m['task']}/{episode}"
+    return key, {
+        "label": label,
+        "raw_label": answer,
+        "failure_type": ftype,
+        "instruction": instruction,
+        "task": m["task"],
+        "folder": m["folder"],
+        "chunk": m["chunk"],
+        "episode": episode,
+        "video_ids": [vid],
+        "annotated": [f"observation.images.{m['cam']}"],
+        "qa_files": [path.name],
+        "qa_task": qa_task or None,
+        "where": (path, where),
+    }
+
+
+def _merge(episodes: dict[str, dict[str, Any]], key: str, entry: dict[str, Any]) -> None:
+    """Add one view's record of an episode; the views of one episode must agree."""
+    seen = episodes.get(key)
+    if seen is None:
+        episodes[key] = entry
+        return
+    path, where = entry["where"]
+    if (seen["label"], seen["failure_type"]) != (entry["label"], entry["failure_type"]):
+        raise SourceFormatError(
+            path,
+            f"{where}: episode {key} is also {seen['where'][1]} in {seen['where'][0]}, "
+            f"with a different label or failure type",
+        )
+    seen["video_ids"] += entry["video_ids"]
+    seen["annotated"] += entry["annotated"]
+    seen["qa_files"] += entry["qa_files"]
+
+
+def _candidate(key: str, e: Mapping[str, Any], video_root: Path) -> Candidate:
+    """The episode's candidate, with its ``above`` video found and checked."""
+    path, where = e["where"]
+    rel = f"{e['folder']}/videos/{e['chunk']}/{CAMERA}/{e['episode']}.mp4"
+    video = resolve_inside(video_root, rel, "video", f"{path}: {where}")
+    if _values.kind(video, "video", f"{path}: {where}") is None:
+        raise SourceFormatError(
+            video, f"missing the {CAMERA} video of the episode annotated in {path} ({where})"
+        )
+    require_regular_file(video, "video")
+    return Candidate(
+        subset=SUBSET,
+        source_key=key,
+        instruction=e["instruction"],
+        label=e["label"],
+        raw_label=e["raw_label"],
+        task=e["task"],
+        robot=ROBOT,
+        views=(View("external", "fixed", "video", camera=CAMERA, video=FileMedia(video)),),
+        split=SPLIT,
+        episode_id=e["episode"],
+        failure_type=e["failure_type"],
+        # Provenance without the folder names: every one ends in "_error", successes
+        # included, and a word like that has no place next to a sample (the task and the
+        # episode id locate the files).
+        attributes={
+            "qa_task": e["qa_task"],
+            "qa_video_ids": e["video_ids"],
+            "qa_files": e["qa_files"],
+            "annotated_cameras": e["annotated"],
+        },
+    )
+
+
 def read(source_dir: Path) -> Iterator[Candidate]:
     """One candidate per annotated real-world episode, labelled by its failure-detection QA."""
     source_dir = Path(source_dir)
     video_root = source_dir / VIDEO_ROOT
     if not video_root.is_dir():
         raise SourceFormatError(video_root, "missing the real-world video tree realworld_data/")
-    polarity: tuple[int, str, str] | None = None  # (yes_means, file, video id)
+    polarity = _Polarity()
     episodes: dict[str, dict[str, Any]] = {}
     for path in _qa_files(source_dir):
         data = read_json(path, "QA annotations")
         if not isinstance(data, dict):
             raise SourceFormatError(path, "expected a JSON object keyed by video id")
         for vid, item in data.items():
-            where = f"video id {vid[:80]!r}"
-            _values.text(vid, "video id", f"{path}: {where}", max_len=200)
-            if not isinstance(item, Mapping) or not isinstance(item.get("video"), str):
-                raise SourceFormatError(path, f"{where}: expected an object with a 'video' path")
-            _values.text(item["video"], "video", f"{path}: {where}", max_len=1024)
-            qa_task = _values.text(item.get("task"), "task", f"{path}: {where}", required=False)
-            m = _VIDEO_PATH.search(item["video"].replace("\\", "/"))
-            if m is None:
-                raise SourceFormatError(
-                    path,
-                    f"{where}: video {item['video']!r}: expected a path ending in so100_<task>"
-                    "_error/videos/<chunk>/observation.images.<cam>/episode_<n>.mp4",
-                )
-            detection = _turns(item, DETECTION, where, path)
-            if detection is None:
-                raise SourceFormatError(path, f"{where}: no {DETECTION!r} QA")
-            question, answer = detection
-            yes = yes_means(question)
-            if yes is None:
-                raise SourceFormatError(
-                    path,
-                    f"{where}: cannot tell from the {DETECTION!r} question whether 'Yes' means "
-                    f"success or failure: {question!r}",
-                )
-            if polarity is None:
-                polarity = (yes, str(path), vid)
-            elif polarity[0] != yes:
-                raise SourceFormatError(
-                    path,
-                    f"{where}: 'Yes' means {'success' if yes else 'failure'} here but "
-                    f"{'success' if polarity[0] else 'failure'} for {polarity[2]!r} in "
-                    f"{polarity[1]}: the {DETECTION!r} polarity must be the same for every item",
-                )
-            ans = _YES_NO.match(answer)
-            if ans is None:
-                unrecognised(f"{path}: {where}", f"{DETECTION!r} answer", answer, ("No", "Yes"))
-                continue  # listed by `sources check`
-            label = yes if ans[1].lower() == "yes" else 1 - yes
-            ftype = None
-            if label == 0:
-                ident = _turns(item, IDENTIFICATION, where, path)
-                if ident is None:
-                    raise SourceFormatError(path, f"{where}: a failure without {IDENTIFICATION!r}")
-                ftype = failure_type_of(ident[1], where, path)
-                if ftype is None:
-                    continue  # listed by `sources check`
-            task_id = _turns(item, TASK_ID, where, path)
-            if task_id is None or not task_id[1]:
-                raise SourceFormatError(path, f"{where}: no {TASK_ID!r} answer to instruct with")
-            instruction = strip_injected_error(task_id[1])
-            if not instruction or _LEAK_WORDS.search(instruction):
-                raise SourceFormatError(
-                    path,
-                    f"{where}: the {TASK_ID!r} answer {task_id[1]!r} still names an injected "
-                    "error after stripping; refusing to use it as the instruction",
-                )
-            folder, episode = m["folder"], f"episode_{int(m['ep']):06d}"
-            # Keyed by task, not by folder: every folder is named so100_<task>_error, successes
-            # included, and the key becomes the sample id and the media file names.
-            key = f"{m['task']}/{episode}"
-            entry = {
-                "label": label,
-                "raw_label": answer,
-                "failure_type": ftype,
-                "instruction": instruction,
-                "task": m["task"],
-                "folder": folder,
-                "chunk": m["chunk"],
-                "episode": episode,
-                "video_ids": [vid],
-                "annotated": [f"observation.images.{m['cam']}"],
-                "qa_files": [path.name],
-                "qa_task": qa_task or None,
-                "where": (path, where),
-            }
-            seen = episodes.get(key)
-            if seen is None:
-                episodes[key] = entry
-                continue
-            if (seen["label"], seen["failure_type"]) != (label, ftype):
-                raise SourceFormatError(
-                    path,
-                    f"{where}: episode {key} is also {seen['where'][1]} in {seen['where'][0]}, "
-                    f"with a different label or failure type",
-                )
-            seen["video_ids"].append(vid)
-            seen["annotated"].append(f"observation.images.{m['cam']}")
-            seen["qa_files"].append(path.name)
+            found = _entry(path, vid, item, polarity)
+            if found is not None:
+                _merge(episodes, *found)
     for key, e in sorted(episodes.items()):
-        path, where = e["where"]
-        rel = f"{e['folder']}/videos/{e['chunk']}/{CAMERA}/{e['episode']}.mp4"
-        video = resolve_inside(video_root, rel, "video", f"{path}: {where}")
-        if _values.kind(video, "video", f"{path}: {where}") is None:
-            raise SourceFormatError(
-                video, f"missing the {CAMERA} video of the episode annotated in {path} ({where})"
-            )
-        require_regular_file(video, "video")
-        yield Candidate(
-            subset=SUBSET,
-            source_key=key,
-            instruction=e["instruction"],
-            label=e["label"],
-            raw_label=e["raw_label"],
-            task=e["task"],
-            robot=ROBOT,
-            views=(View("external", "fixed", "video", camera=CAMERA, video=FileMedia(video)),),
-            split=SPLIT,
-            episode_id=e["episode"],
-            failure_type=e["failure_type"],
-            # Provenance without the folder names: every one ends in "_error", successes
-            # included, and a word like that has no place next to a sample (the task and the
-            # episode id locate the files).
-            attributes={
-                "qa_task": e["qa_task"],
-                "qa_video_ids": e["video_ids"],
-                "qa_files": e["qa_files"],
-                "annotated_cameras": e["annotated"],
-            },
-        )
+        yield _candidate(key, e, video_root)
