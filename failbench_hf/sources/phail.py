@@ -53,7 +53,12 @@ Evidence (each assumption -> where it rests):
   every inference record, its ``build_index.py`` derives Pass / Fail / Safety from it) and
   ``task`` (the instruction; the ledger lists it among the fields baked at release). The item
   counts are never read (they reveal the label); ``eval.external_camera`` and ``variant`` are
-  optional. Filter ``model == "openpi"``: the ledger's ``raw_model_type`` for openpi rollouts.
+  optional. Filter: the policy is ``inference.policy.server.type`` when the episode has it, else
+  ``model``, and must be ``"openpi"``: the ledger's ``build_index.py`` takes its
+  ``raw_model_type`` the same way (``static.get('inference.policy.server.type') or
+  static.get('model')``), and phail-paper's migration script notes that ``model`` "is derived on
+  the dest side (Derive transform) from ``inference.policy.server.type``" (third-party id
+  73863648202) [confirmed].
 * Video signals ``image.exterior`` / ``image.wrist`` (``image.exterior.mp4`` + ``.frames.parquet``,
   both on every inference episode): the ledger's file table (id 80059214728) [confirmed]. Pool
   size: the ledger counts 129 openpi rollouts in v1.0 (13 Pass, 112 Fail, 4 Safety), where
@@ -103,6 +108,8 @@ LAYOUTS: tuple[tuple[Path, str], ...] = (
 ROLLOUTS = LAYOUTS[0][0]
 EDITS_FILE = "edits.jsonl"
 POLICY = "openpi"
+# The raw policy-server type; v1.0's `model` is derived from it (see the module docstring).
+SERVER_TYPE = "inference.policy.server.type"
 ROBOT = "Franka"
 EXTERNAL_VIDEO = "image.exterior.mp4"
 WRIST_VIDEO = "image.wrist.mp4"
@@ -263,7 +270,9 @@ def read(source_dir: Path) -> Iterator[Candidate]:
         for log_ in logs:
             static.update(log_.statics.get(uid, {}))
         where = f"{static_path} (episode {episode_id})"
-        model = _values.text(static.get("model"), "model", where)
+        # The policy server's type where the episode records it, else the derived `model`.
+        server = _values.text(static.get(SERVER_TYPE), SERVER_TYPE, where, required=False)
+        model = server or _values.text(static.get("model"), "model", where)
         if model != POLICY:
             continue
         mapped = map_outcome(_item(static, "eval.outcome"), where)

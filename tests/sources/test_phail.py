@@ -110,6 +110,24 @@ def test_full_hub_mirror_layout_rule_counts_and_determinism(full_pool, full_root
     support.assert_exclusion_replaced(rule, full_pool, sel, gone)
 
 
+def test_policy_is_the_server_type_else_model(mini_root):
+    # v1.0's `model` is derived from inference.policy.server.type; an episode may carry either.
+    eps = _episodes(mini_root)
+    statics = {ep: json.loads((ep / "static.json").read_text()) for ep in eps}
+    openpi = [ep for ep, s in statics.items() if s["model"] == "openpi"]
+    groot = next(ep for ep, s in statics.items() if s["model"] == "groot")
+    before = {c.source_key for c in support.read_pool(NAME, mini_root)}
+    first = statics[openpi[0]]
+    del first["model"]
+    first["inference.policy.server.type"] = "openpi"
+    (openpi[0] / "static.json").write_text(json.dumps(first))
+    # the server type wins over a derived model that says otherwise
+    statics[groot]["inference.policy.server.type"] = "openpi"
+    (groot / "static.json").write_text(json.dumps(statics[groot]))
+    after = {c.source_key for c in support.read_pool(NAME, mini_root)}
+    assert after == before | {_uid(groot)}
+
+
 def test_edit_logs_compose_per_level(full_root, tmp_path):
     # The top-level log drops the 14th success the split's own log had undropped.
     shutil.copytree(full_root / NAME, tmp_path / NAME)
