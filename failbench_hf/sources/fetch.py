@@ -102,6 +102,9 @@ HUB_SOURCES: dict[str, tuple[HubRepo, ...]] = {
     ),
     "robometer": (
         HubRepo("robometer/rbm-1m-ood", "", ("meta/info.json", "export_summary.json", "train/*")),
+        # The MIT rig's RBM table (id -> the converter's ext/wrist path): the export names no
+        # camera, so the adapter pairs the wrist copies through it (sources/robometer.py).
+        HubRepo("jesbu1/rfm_new_mit_franka_rfm", "rfm_new_mit_franka_rfm", ("*.parquet",)),
     ),
     "bdv2fail": (HubRepo("paulpacaud/bdv2fail_test_dataset", "", _GUARDIAN),),
     "roboarena": (
