@@ -879,7 +879,8 @@ agg_macro_ba_sim = _pooled("macro_ba_sim")
 
 
 def agg_n_invalid(records: Sequence[Mapping[str, Any]]) -> int:
-    """How many answers the parser could not read (counted as wrong by default)."""
+    """How many answers the parser could not read (by default wrong in subset scores and macros,
+    left out of micro_ba)."""
     return int(_score(records)["n_invalid"])
 
 

@@ -103,7 +103,7 @@ def format_results_table(
     if "n_excluded" in results:
         tail += f" (excluded: {results['n_excluded']})"
     else:
-        tail += " (counted as wrong)"
+        tail += " (wrong in subset scores and macros, left out of micro)"
     lines.append(tail)
     return "\n".join(lines)
 

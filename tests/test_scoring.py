@@ -435,7 +435,7 @@ def test_paper_inconsistencies_doc():
     import csv
     from pathlib import Path
 
-    from failbench_hf.analysis import mcnemar_exact
+    from failbench_hf.results.analysis import mcnemar_exact
 
     root = Path(__file__).resolve().parents[1]
     doc = (root / "docs" / "paper_inconsistencies.md").read_text(encoding="utf-8")

@@ -544,7 +544,7 @@ def _index_head(
     parts += [f"<p class='note'>{_esc(n)}</p>" for n in notes]
     parts.append(
         "<p class='note'>Right and wrong are against the dataset's labels; an invalid answer"
-        " counts as wrong.</p>"
+        " counts as wrong here (as in subset scores; micro_ba leaves it out).</p>"
     )
     # Controls.
     subset_opts = [("", "all")] + [(s, s) for s in counts.by_subset]

@@ -31,8 +31,10 @@ Per subset: the mean of failure recall and success recall, so chance is 0.5 what
 balance. A subset whose references hold one class only (reflect: failures only) is scored by that
 class's recall and is left out of every macro average, but its samples enter the micro average.
 macro_ba averages the two-class subsets with equal weight; macro_ba_real and macro_ba_sim average
-the real and simulated ones; micro_ba pools all samples into one balanced accuracy. A prediction
-of -1 (the answer could not be parsed) is invalid: it counts as wrong unless invalid="exclude".
+the real and simulated ones; micro_ba pools every answered sample into one balanced accuracy (the
+paper's definition). A prediction of -1 (the answer could not be parsed) is invalid: by default it
+counts as wrong in each subset score and the macros and is left out of micro_ba;
+invalid="exclude" drops it from every score.
 """
 
 _KWARGS_DESCRIPTION = """

@@ -83,7 +83,7 @@ def official_failsense_ids(processor, n_images: int, task: str) -> list[int]:
 def test_failsense_yaml_runs_with_its_adapter(family_dir, adapter_dir, tmp_path, monkeypatch):
     import datasets
 
-    from failbench_hf.build.mini import ensure_mini_dataset
+    from failbench_hf.builder.mini import ensure_mini_dataset
 
     from .shown import Capture
 
