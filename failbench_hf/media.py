@@ -28,7 +28,6 @@ H.264 and AV1 compression.
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import io
 import os
 import threading
@@ -43,66 +42,31 @@ import av
 import numpy as np
 import PIL.Image
 
-from .atomic import write_bytes_atomic
-
-VideoSource = str | Path | bytes
-
-
-class MediaError(ValueError):
-    """A video or image that cannot be read; the message names where it came from."""
+# Moved to media_files.py / media_pattern.py; imported back so every name media had still resolves
+# here (tests, callers, ``media.video_source``) and is the same object.
+from .media_files import (  # noqa: F401
+    MediaError,
+    VideoSource,
+    _ebml_vint,
+    _is_bytes,
+    _matroska_truncation,
+    _name,
+    _read_head,
+    _riff_truncation,
+    _safe_key,
+    _source_size,
+    materialize_video,
+    video_path,
+    video_source,
+    video_suffix,
+)
+from .media_pattern import _GRID, index_pattern, read_index_pattern  # noqa: F401
 
 
 def _open(source: VideoSource):
     if isinstance(source, bytes | bytearray | memoryview):
         return av.open(io.BytesIO(bytes(source)), mode="r")
     return av.open(str(source), mode="r")
-
-
-def _name(source: VideoSource, name: str | None) -> str:
-    if name:
-        return name
-    if isinstance(source, bytes | bytearray | memoryview):
-        return f"<{len(source)} bytes of video>"
-    return str(source)
-
-
-# --- test pattern -------------------------------------------------------------------------------
-
-_GRID = 4  # a 4x4 grid of cells: 16 bits of frame index
-
-
-def index_pattern(index: int, height: int = 32, width: int = 32, tint: int = 0) -> np.ndarray:
-    """An RGB frame whose green channel spells ``index`` in 16 binary cells.
-
-    ``tint`` (0-255) sets the red and blue channels so different clips have different bytes while
-    keeping the index readable. Cells must be at least 8x8 pixels to survive 4:2:0 chroma
-    subsampling; 32x32 is the smallest frame that allows that.
-    """
-    if not 0 <= index < 2 ** (_GRID * _GRID):
-        raise ValueError(f"index {index} does not fit in {_GRID * _GRID} bits")
-    frame = np.empty((height, width, 3), dtype=np.uint8)
-    frame[..., 0] = tint % 256
-    frame[..., 2] = (255 - tint) % 256
-    ch, cw = height // _GRID, width // _GRID
-    for bit in range(_GRID * _GRID):
-        r, c = divmod(bit, _GRID)
-        frame[r * ch : (r + 1) * ch, c * cw : (c + 1) * cw, 1] = 230 if (index >> bit) & 1 else 25
-    return frame
-
-
-def read_index_pattern(frame: np.ndarray) -> int:
-    """The index :func:`index_pattern` drew into ``frame`` (read at each cell's centre)."""
-    height, width = frame.shape[:2]
-    ch, cw = height // _GRID, width // _GRID
-    value = 0
-    for bit in range(_GRID * _GRID):
-        r, c = divmod(bit, _GRID)
-        cell = frame[
-            r * ch + ch // 4 : (r + 1) * ch - ch // 4, c * cw + cw // 4 : (c + 1) * cw - cw // 4, 1
-        ]
-        if cell.mean() > 127:
-            value |= 1 << bit
-    return value
 
 
 # --- writing ------------------------------------------------------------------------------------
@@ -429,92 +393,6 @@ class SampledVideo:
         return len(self.indices) * self.fps / self.n_frames
 
 
-def _is_bytes(source: object) -> bool:
-    return isinstance(source, bytes | bytearray | memoryview)
-
-
-def _source_size(source: VideoSource) -> int | None:
-    if _is_bytes(source):
-        return len(source)
-    try:
-        return os.path.getsize(source)
-    except OSError:
-        return None
-
-
-def _read_head(source: VideoSource, n: int) -> bytes:
-    if _is_bytes(source):
-        return bytes(source[:n])
-    try:
-        with open(source, "rb") as fh:
-            return fh.read(n)
-    except OSError:
-        return b""
-
-
-def _ebml_vint(buf: bytes, pos: int, *, strip_marker: bool) -> tuple[int, int] | None:
-    """An EBML variable-length integer at ``pos``: (value, length), or None when malformed.
-
-    Element sizes drop the length marker bit and use all-ones for "unknown"; element IDs keep it.
-    """
-    if pos >= len(buf) or buf[pos] == 0:
-        return None
-    first = buf[pos]
-    length = 8 - first.bit_length() + 1
-    if pos + length > len(buf):
-        return None
-    value = first & ((1 << (8 - length)) - 1) if strip_marker else first
-    for b in buf[pos + 1 : pos + length]:
-        value = (value << 8) | b
-    if strip_marker and value == (1 << (7 * length)) - 1:
-        return -1, length  # unknown size (live-streamed files)
-    return value, length
-
-
-def _matroska_truncation(source: VideoSource) -> str | None:
-    """Why a Matroska/WebM file is shorter than its own header says, or None when it is whole.
-
-    FFmpeg's Matroska demuxer treats a cut-off file as a clean end of stream and decodes what is
-    there, so a truncated .mkv/.webm would otherwise pass as a shorter clip with the wrong frame
-    count. The Segment element declares its size up front; a file shorter than that is cut.
-    """
-    head = _read_head(source, 4096)
-    if not head.startswith(b"\x1a\x45\xdf\xa3"):
-        return None
-    size = _source_size(source)
-    hdr = _ebml_vint(head, 4, strip_marker=True)
-    if hdr is None or size is None:
-        return None
-    pos = 4 + hdr[1] + hdr[0]
-    seg_id = _ebml_vint(head, pos, strip_marker=False)
-    if seg_id is None or seg_id[0] != 0x18538067:
-        return None
-    pos += seg_id[1]
-    seg = _ebml_vint(head, pos, strip_marker=True)
-    if seg is None or seg[0] < 0:
-        return None
-    declared_end = pos + seg[1] + seg[0]
-    if size < declared_end:
-        return f"truncated: {size} bytes of the {declared_end} its Matroska header declares"
-    return None
-
-
-def _riff_truncation(source: VideoSource) -> str | None:
-    """Why an AVI file is shorter than its RIFF header says, or None when it is whole.
-
-    Like Matroska, FFmpeg's AVI demuxer reads a cut-off file to its end without an error, and the
-    header's frame count then only looks wrong, so the cut would pass as a shorter clip.
-    """
-    head = _read_head(source, 12)
-    if not (head.startswith(b"RIFF") and head[8:12] == b"AVI "):
-        return None
-    size = _source_size(source)
-    declared_end = 8 + int.from_bytes(head[4:8], "little")
-    if size is not None and size < declared_end:
-        return f"truncated: {size} bytes of the {declared_end} its RIFF header declares"
-    return None
-
-
 def _open_video_stream(source: VideoSource, label: str, thread_type: str | None):
     try:
         container = _open(source)
@@ -772,101 +650,6 @@ def load_image(
             raise
         raise MediaError(f"{label}{where}: cannot read as an image ({exc})") from exc
     return img if img.mode == "RGB" else img.convert("RGB")
-
-
-# --- reading: embedded videos on disk -----------------------------------------------------------
-
-
-def video_suffix(data: bytes | memoryview, *, name: str | None = None) -> str:
-    """The file extension (``.mp4``, ``.mov``, ``.mkv``, ``.webm``, ``.avi``) for video bytes.
-
-    Read from the magic bytes; anything else is asked of FFmpeg's probe. Raises
-    :class:`MediaError` when the bytes are no container FFmpeg knows.
-    """
-    head = bytes(data[:64])
-    if head[4:8] == b"ftyp":
-        return ".mov" if head[8:12] == b"qt  " else ".mp4"
-    if head.startswith(b"\x1a\x45\xdf\xa3"):
-        return ".webm" if b"webm" in head[:48] else ".mkv"
-    if head.startswith(b"RIFF") and head[8:12] == b"AVI ":
-        return ".avi"
-    try:
-        with av.open(io.BytesIO(bytes(data)), mode="r") as container:
-            fmt = container.format.name.split(",")[0]
-    except (av.error.FFmpegError, OSError, EOFError) as exc:
-        raise MediaError(f"{_name(data, name)}: not a video container ({exc})") from exc
-    return "." + {"mov": "mp4", "matroska": "mkv"}.get(fmt, fmt)
-
-
-def _safe_key(key: str) -> str:
-    cleaned = "".join(c if c.isalnum() or c in "-_." else "_" for c in key).strip("._")
-    return cleaned[:80] or "video"
-
-
-def materialize_video(
-    data: bytes, cache_dir: str | Path, key: str, *, suffix: str | None = None
-) -> Path:
-    """Write embedded video bytes to a stable file under ``cache_dir`` once, and return its path.
-
-    Video-native backends (vLLM, Gemini uploads, qwen-vl-utils) want a real file with the right
-    extension. The name is ``<key, made filename-safe>-<sha256 of the bytes, 16 hex><suffix>``, so
-    the same bytes under the same key always map to the same file, a rebuilt dataset with new
-    bytes never reuses a stale one, and two keys that sanitize alike cannot collide. ``suffix``
-    defaults to :func:`video_suffix`. The file is written to a temporary name in the same
-    directory and renamed into place, so a reader never sees a partial file, even with several
-    workers materializing the same video at once; an existing complete file is reused as it is.
-    """
-    data = bytes(data)
-    if not data:
-        raise MediaError(f"{key}: no video bytes to write")
-    suffix = suffix or video_suffix(data, name=key)
-    if not suffix.startswith("."):
-        suffix = "." + suffix
-    digest = hashlib.sha256(data).hexdigest()[:16]
-    cache = Path(cache_dir)
-    cache.mkdir(parents=True, exist_ok=True)
-    target = cache / f"{_safe_key(key)}-{digest}{suffix}"
-    try:
-        if target.stat().st_size == len(data):
-            return target
-    except FileNotFoundError:
-        pass
-    return write_bytes_atomic(target, data)
-
-
-def video_source(entry: object, *, name: str | None = None) -> VideoSource:
-    """What :func:`sample_frames` can read from one ``videos`` entry of a row.
-
-    ``Video(decode=False)`` gives ``{"bytes", "path"}``: bytes win when present (an embedded
-    parquet video), else the path. Plain bytes, str and Path pass through.
-    """
-    label = name or "video"
-    if _is_bytes(entry) or isinstance(entry, str | Path):
-        return entry  # type: ignore[return-value]
-    if isinstance(entry, Mapping):
-        if entry.get("bytes"):
-            return entry["bytes"]
-        if entry.get("path"):
-            return entry["path"]
-        raise MediaError(f"{label}: the video entry holds neither bytes nor a path")
-    raise MediaError(
-        f"{label}: expected {{'bytes', 'path'}} (load with Video(decode=False)), "
-        f"bytes or a path; got {type(entry).__name__}"
-    )
-
-
-def video_path(entry: object, cache_dir: str | Path, key: str) -> Path:
-    """A real file for one ``videos`` entry: its own path when that file exists, else the
-    embedded bytes written once by :func:`materialize_video`."""
-    if isinstance(entry, Mapping) and not entry.get("bytes") and entry.get("path"):
-        entry = entry["path"]
-    if isinstance(entry, str | Path):
-        path = Path(entry)
-        if path.is_file():
-            return path
-        raise MediaError(f"{key}: video file {path} does not exist")
-    source = video_source(entry, name=key)
-    return materialize_video(source, cache_dir, key)  # type: ignore[arg-type]
 
 
 # --- names moved to eval/views.py -----------------------------------------------------------------

@@ -36,7 +36,16 @@ from .outdir import remove_tree
 COMPLETE_NAME = "COMPLETE"
 _PACKAGE = Path(__file__).resolve().parent.parent
 # What decides the mini dataset's bytes; hashed into the cache key.
-_FINGERPRINTED = ("fixtures", "sources", "builder", "subsets.py", "schema.py", "media.py")
+_FINGERPRINTED = (
+    "fixtures",
+    "sources",
+    "builder",
+    "subsets.py",
+    "schema.py",
+    "media.py",
+    "media_files.py",
+    "media_pattern.py",
+)
 
 
 def code_fingerprint() -> str:
