@@ -13,16 +13,24 @@ Reading side:
 * :func:`check_decoded_size`: every decode (a view's kept frames, an image) is sized from the
   stream or image header before any pixel is decoded, and refused over :data:`MAX_PIXELS` per
   picture or :func:`max_decoded_bytes` in all (``FAILBENCH_MAX_DECODED_MB``, 2048 MiB), with
-  :func:`decode_budget` for one sample's views together;
-* :func:`materialize_video` / :func:`video_path`: a real file for video-native backends.
+  :func:`decode_budget` for one sample's views together. The bounds stay here, next to the
+  decoders they bound: the decoders read ``MAX_PIXELS`` from this module's globals, where tests
+  set it.
+
+Two neighbours hold what needs no codec, and this module imports their names back, so
+``media.MediaError``, ``media.video_path``, ``media.index_pattern`` and the like keep working
+(they are the same objects):
+
+* :mod:`failbench_hf.media_files`: :class:`MediaError`, :data:`VideoSource`, the
+  container-truncation sniffers :func:`count_frames` runs first, and the real files
+  video-native backends want (:func:`materialize_video`, :func:`video_source`,
+  :func:`video_path`, :func:`video_suffix`);
+* :mod:`failbench_hf.media_pattern`: the test pattern, :func:`index_pattern`, whose pixels spell
+  the frame's own index, so tests and fixtures can check exactly which frames a decoder returned.
 
 What the runner makes of a row's views (per-view inputs, frame budgets, the localize-then-crop
 renderings) is :mod:`failbench_hf.eval.views`; those names are still handed out here (module
 ``__getattr__`` at the end) for one release, so ``media.row_inputs`` and the like keep working.
-
-A test pattern is defined here too: :func:`index_pattern` draws a frame whose pixels encode its
-own index, so tests and fixtures can check exactly which frames a decoder returned, through lossy
-H.264 and AV1 compression.
 """
 
 from __future__ import annotations
@@ -42,25 +50,22 @@ import av
 import numpy as np
 import PIL.Image
 
-# Moved to media_files.py / media_pattern.py; imported back so every name media had still resolves
-# here (tests, callers, ``media.video_source``) and is the same object.
+# The names media_files.py and media_pattern.py define, imported back: media's own code uses
+# some; the rest are media's public names as callers, tests and task YAMLs spell them.
 from .media_files import (  # noqa: F401
     MediaError,
     VideoSource,
-    _ebml_vint,
     _is_bytes,
     _matroska_truncation,
     _name,
-    _read_head,
     _riff_truncation,
-    _safe_key,
-    _source_size,
+    _safe_key,  # results/browse_media.py names files by media's rule
     materialize_video,
     video_path,
     video_source,
     video_suffix,
 )
-from .media_pattern import _GRID, index_pattern, read_index_pattern  # noqa: F401
+from .media_pattern import index_pattern, read_index_pattern  # noqa: F401
 
 
 def _open(source: VideoSource):

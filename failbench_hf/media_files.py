@@ -7,7 +7,8 @@
   a real file for video-native backends.
 
 Moved out of ``media.py``, which imports these names back (so ``media.MediaError`` and the like
-are these very objects).
+are these very objects). :class:`MediaError` lives here, in the lower of the two modules, so
+both raise one class and ``media`` imports this module, never the other way round.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ def _name(source: VideoSource, name: str | None) -> str:
 
 def _is_bytes(source: object) -> bool:
     return isinstance(source, bytes | bytearray | memoryview)
+
+
+# --- container headers: is the file whole? -----------------------------------------------------
 
 
 def _source_size(source: VideoSource) -> int | None:

@@ -25,6 +25,10 @@ memory is each run's answer (an int), while raw answers and traces wait in a tem
 file until their sample's page is written, so memory does not grow with the traces' length or the
 media. The output is built in a temporary sibling and renamed into place; an existing ``--out``
 is only replaced when it is a browser folder this command wrote (it holds the marker file).
+
+This module is the command's entry (:func:`build_browser`) and the output folder; the runs and
+the ``--filter`` selection are :mod:`.browse_runs`, the thumbnails :mod:`.browse_media`, the
+HTML :mod:`.browse_page`.
 """
 
 from __future__ import annotations
@@ -42,43 +46,18 @@ from pathlib import Path
 from ..atomic import swap_folder_and_drop_old
 from ..eval.join import reference_of
 
-# Moved to browse_runs.py / browse_media.py / browse_page.py; imported back so every name this
-# module had still resolves here (``browse._Thumbs`` in tests, the old ``failbench_hf.browse``).
-from .browse_media import (  # noqa: F401
-    _safe_name,
-    _sample_media,
-    _SampleMedia,
-    _Shot,
-    _shot,
-    _strip_positions,
-    _Thumbs,
-    _ViewFrames,
-)
-from .browse_page import (  # noqa: F401
-    _ANSWER,
-    _CSS,
-    _INDEX_SCRIPT,
-    _count,
-    _Counts,
-    _esc,
-    _figure,
-    _index_head,
-    _index_row,
-    _page,
-    _page_open,
-    _run_frames,
-    _sample_page,
-    _select,
-)
-from .browse_runs import (  # noqa: F401
+# The runs and filters, the thumbnails and the HTML live in browse_runs.py, browse_media.py and
+# browse_page.py; the names the build uses, the public ones (``__all__``) and the ones tests
+# reach here (``browse._Thumbs``, ``browse._sample_media``) are imported from there.
+from .browse_media import _safe_name, _sample_media, _Thumbs
+from .browse_page import _count, _index_foot, _index_head, _index_row, _page_open, _sample_page
+from .browse_runs import (
     BrowseError,
     BrowseRun,
     Filter,
     _Details,
-    _keeps,
     dataset_spec,
     join_runs,
-    label_name,
     open_runs,
     outcome,
     parse_filter,
@@ -250,8 +229,7 @@ def build_browser(
                             )
                         )
                     bar.close()
-                    index.write(f"</tbody></table></div><script>{_INDEX_SCRIPT}</script>")
-                    index.write("</body></html>\n")
+                    index.write(_index_foot())
                 n_thumbs = thumbs.written
         finally:
             details.close()

@@ -137,6 +137,11 @@ _INDEX_SCRIPT = r"""
 """
 
 
+def _index_foot() -> str:
+    """What closes ``index.html`` after its last row: the table, the script, the page."""
+    return f"</tbody></table></div><script>{_INDEX_SCRIPT}</script></body></html>\n"
+
+
 def _select(key: str, label: str, options: Sequence[tuple[str, str]]) -> str:
     opts = "".join(f'<option value="{_esc(v)}">{_esc(t)}</option>' for v, t in options)
     return f'<label>{_esc(label)} <select data-filter="{_esc(key)}">{opts}</select></label>'
