@@ -5,7 +5,7 @@
 The submission is validated first (``failbench validate``); an invalid one is never uploaded,
 nor one scored on a dataset that is not a Hub dataset at a pinned commit (``mini``, a local
 build) unless ``--allow-test-dataset`` is given, and then without eval results: the rule of
-``failbench leaderboard``'s ``eval_results/`` (``leaderboard.eval_results_target``).
+``failbench leaderboard``'s ``eval_results/`` (``results.reference.eval_results_target``).
 The PR adds ``submissions/<org>__<name>/<revision or "main">/`` with ``predictions.jsonl`` and
 ``metadata.yaml``, plus ``eval_results/<org>__<name>.yaml``: the submission's scores in the
 Hub's ``.eval_results`` form (scored here against the dataset's labels), naming the dataset

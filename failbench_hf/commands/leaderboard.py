@@ -23,7 +23,8 @@ HELP = "score every submission under a folder into leaderboard.{json,csv,md,html
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from ..results.leaderboard import BENCHMARK_DATASET, DEFAULT_BOOTSTRAP
+    from ..results.leaderboard import DEFAULT_BOOTSTRAP
+    from ..results.reference import BENCHMARK_DATASET
 
     parser.add_argument("root", metavar="ROOT", help="a folder of submission folders")
     parser.add_argument("--out", required=True, metavar="OUT")
@@ -43,13 +44,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..labels import JoinError
-    from ..results.leaderboard import (
-        SubmissionError,
-        build_leaderboard,
-        describe_dataset,
-        write_eval_results,
-        write_leaderboard,
-    )
+    from ..results.board_files import write_eval_results, write_leaderboard
+    from ..results.leaderboard import build_leaderboard
+    from ..results.reference import describe_dataset
+    from ..results.submission import SubmissionError
 
     try:
         board = build_leaderboard(

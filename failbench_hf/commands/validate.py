@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..results.leaderboard import describe_dataset, reference_summary, validate_submission
+    from ..results.reference import describe_dataset, reference_summary
+    from ..results.submission import validate_submission
 
     v = validate_submission(args.folder, args.dataset)
     if v.ok:

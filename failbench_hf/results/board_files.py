@@ -27,11 +27,15 @@ from .hub_forms import benchmark_eval_yaml, eval_result_entries, eval_results_ya
 from .reference import PAPER_N, comparable_with_paper, describe_dataset, eval_results_target
 from .submission import format_params
 
+#: The summary scores a row carries, shown before the per-subset ones.
 SUMMARY = ("macro_ba", "micro_ba", "macro_ba_real", "macro_ba_sim")
 
 
 @dataclass
 class Leaderboard:
+    """The ranked rows (submissions and the paper's), the rejected submissions with their
+    problems, and the one dataset the submissions were scored on."""
+
     rows: list[dict[str, Any]]
     rejected: list[dict[str, Any]]
     #: ``{"reference": reference_summary(...)}``: the one dataset every submission was scored on.

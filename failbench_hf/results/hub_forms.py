@@ -17,8 +17,6 @@ import yaml
 
 from ..subsets import PAPER_ORDER, SUBSETS
 
-# --- the Hub's forms ---------------------------------------------------------------------------
-
 BENCHMARK_TASK = "failbench"
 
 

@@ -45,6 +45,8 @@ from .submission import (
 
 DEFAULT_BOOTSTRAP = 1000
 PANEL_FILE = Path(__file__).resolve().parent.parent / "data" / "paper_panel.csv"
+#: The reason a submission that crashed the scorer is rejected with (never expected).
+UNREADABLE = "could not be scored"
 
 
 # --- scoring into rows -------------------------------------------------------------------------
@@ -199,11 +201,7 @@ def build_leaderboard(
     return Leaderboard(ranked + unranked, rejected, {"reference": summary})
 
 
-#: The reason a submission that crashed the scorer is rejected with (never expected).
-UNREADABLE = "could not be scored"
-
-
-# --- re-exports ----------------------------------------------------------------------------------
+# --- re-exports --------------------------------------------------------------------------------
 # Every public name this module held before it was split (0.1), importable from here as before:
 # commands/, upload_scripts/push_submission.py, tests/ and users' scripts name them this way.
 from .board_files import (  # noqa: E402, F401

@@ -24,11 +24,8 @@ from ..subsets import SUBSETS
 
 # The leaderboard's task: every sample of the dataset, every subset, every view.
 LEADERBOARD_TASK = "failbench"
-
-
+# A Hub repo id, ORG/NAME.
 HUB_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*/[A-Za-z0-9][A-Za-z0-9_.\-]*")
-
-
 # The one dataset the board ranks submissions on unless --dataset names another, once.
 BENCHMARK_DATASET = DEFAULT_DATASET_REPO
 #: The paper's panel was scored on every sample of the benchmark.

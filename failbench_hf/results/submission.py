@@ -47,16 +47,12 @@ PREDICTIONS_FILE = "predictions.jsonl"
 METADATA_FILE = "metadata.yaml"
 MODEL_TYPES = ("general", "embodied", "specialist")
 WEIGHTS = ("open", "closed")
-
-
 # A commit sha, tag or branch name; it becomes a folder of the results repo, so no "/" or "..".
 _REVISION = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.\-]*")
 _PARAMS = re.compile(r"\s*(\d{1,16}(?:\.\d{1,16})?)\s*([kKmMbBtT]?)\s*")
 _SCALE = {"": 1, "k": 10**3, "m": 10**6, "b": 10**9, "t": 10**12}
 # No model has a quadrillion parameters; a count past it is a typo or a hostile file.
 MAX_PARAMS = 10**15
-
-
 # A submission's files are read whole: bounds far above any real one (2,197 lines with their
 # raw answers), so a link to /dev/zero or a huge file is refused before it is read.
 METADATA_LIMIT = 1 << 20
