@@ -5,14 +5,15 @@ against the one reference (:mod:`failbench_hf.results.reference`), scores the va
 bootstrap CIs (:func:`score_submission`, through :func:`failbench_hf.eval.join.score_joined`
 and :func:`failbench_hf.scoring.score`), lists the invalid or hostile ones as rejected, adds
 the paper's published panel as rows marked ``reported`` (``data/paper_panel.csv``) so a new
-model is read beside the paper, and ranks by macro balanced accuracy. The files written from
-the board are :mod:`failbench_hf.results.board_files`; the Hub's forms are
+model is read beside the paper, and ranks by macro balanced accuracy (the paper's rows among
+the submissions only when the reference is the benchmark itself). The files written from the
+board are :mod:`failbench_hf.results.board_files`; the Hub's forms are
 :mod:`failbench_hf.results.hub_forms`.
 
-This module was once all of the above in one file; the names it held are re-exported at the
-end (``failbench leaderboard``, ``failbench submit``/``validate``, ``upload_scripts/`` and the
-tests import them from here, and ``failbench_hf.leaderboard`` is this module, see
-``failbench_hf/_moved.py``).
+Until issue 15 this module also held the submission format, the reference and the board's
+files. Every public name it defined then is re-exported at the end, for one release: tests,
+``upload_scripts/push_submission.py`` and users' scripts import them from here (and from
+``failbench_hf.leaderboard``, which is this module, see ``failbench_hf/_moved.py``).
 """
 
 from __future__ import annotations
@@ -202,8 +203,9 @@ def build_leaderboard(
 
 
 # --- re-exports --------------------------------------------------------------------------------
-# Every public name this module held before it was split (0.1), importable from here as before:
-# commands/, upload_scripts/push_submission.py, tests/ and users' scripts name them this way.
+# Every public name this module defined before the split, importable from here as before, for
+# one release (remove in 0.2): tests/, upload_scripts/push_submission.py and users' scripts
+# name them this way. Together with the imports at the top they cover the old module's names.
 from .board_files import (  # noqa: E402, F401
     COLUMNS,
     NUMERIC_KEYS,
