@@ -53,7 +53,7 @@ def test_lm_eval_runs_the_written_folder_on_a_local_build(
 def test_a_hub_revision_is_pinned_to_its_commit(tmp_path, monkeypatch):
     """``--revision`` is resolved as `failbench eval` resolves it (here stood in for: no network
     in tests) and written as the commit, which lm-eval and lmms-eval pass to load_dataset."""
-    from failbench_hf.eval import runner
+    from failbench_hf.eval import dataset
 
     commit = "0123456789abcdef0123456789abcdef01234567"
     seen = []
@@ -62,7 +62,7 @@ def test_a_hub_revision_is_pinned_to_its_commit(tmp_path, monkeypatch):
         seen.append((spec, revision))
         return spec, commit
 
-    monkeypatch.setattr(runner, "resolve_dataset", resolve)
+    monkeypatch.setattr(dataset, "resolve_dataset", resolve)
     for harness in ("lmms-eval", "lm-eval"):
         out = tmp_path / harness
         harness_tasks.write_task_folder(harness, "someone/failbench-fork", "v2", out)
