@@ -139,10 +139,6 @@ class RunOptions:
     #: FailBench subset, maybe unlabelled): called with the run folder, every record and the
     #: dataset, under the run lock; returns the text to print.
     finish: Callable[[Path, list[PredictionRecord], DatasetHandle], str] | None = None
-    #: Replaces FailBench's score at the end of the run (``failbench judge``: episodes in no
-    #: FailBench subset, maybe unlabelled): called with the run folder, every record and the
-    #: dataset, under the run lock; returns the text to print.
-    finish: Callable[[Path, list[PredictionRecord], DatasetHandle], str] | None = None
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -384,8 +380,10 @@ def _evaluate(
         )
         outcomes = _Outcomes(plan, store, log, summary, bar)
 
+        pixels = bool(getattr(backend, "reads_pixels", True))
+
         def prepare(i: int) -> PreparedSample:
-            return solver.prepare(data.dataset[i])
+            return solver.prepare(data.dataset[i], pixels=pixels)
 
         try:
             drive(

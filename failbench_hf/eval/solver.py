@@ -22,6 +22,7 @@ model. Errors are :class:`~failbench_hf.media.MediaError` naming the sample and 
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +32,7 @@ import PIL.Image
 
 from .. import media
 from .backends.base import ModelRequest
+from .frame_memo import sampled_indices
 from .parsing import Parser, make_parser
 from .tasks import DetectorConfig, TaskConfig
 from .views import frame_budget, row_inputs
@@ -142,13 +144,50 @@ class Solver:
         """The prompt template filled for ``row`` (only the placeholders the template lists)."""
         return self.prompt["template"].format_map(self._fields(row, views)).strip()
 
-    def prepare(self, row: Mapping[str, Any]) -> PreparedSample:
-        """Decode the row's media and build its request (run in the prefetch pool)."""
+    def _pixel_free_inputs(self, filtered: Mapping[str, Any]) -> list[Any] | None:
+        """The row's inputs with each video view's sampled indices but no frames
+        (:mod:`.frame_memo`), or None when the decoding path must run (it then reports
+        whatever is wrong with the row exactly as it always did)."""
+        try:
+            inputs = row_inputs(
+                filtered, self.frames_per_view, max_side=self.max_side, decode=False
+            )
+        except (media.MediaError, ValueError):
+            return None
+        counts = frame_budget(filtered["views"], self.frames_per_view)
+        out = []
+        for view in inputs:
+            if view.media == "video":
+                # In views order, so the first view that cannot be decoded is the one named.
+                sampled = sampled_indices(
+                    view.video,
+                    counts[view.name],
+                    max_side=self.max_side,
+                    name=f"sample {filtered['sample_id']!r}, view {view.name!r}",
+                    cache_dir=self.cache_dir,
+                )
+                view = dataclasses.replace(view, frames=sampled.frames, sampled=sampled)
+            out.append(view)
+        return out
+
+    def prepare(self, row: Mapping[str, Any], *, pixels: bool = True) -> PreparedSample:
+        """Decode the row's media and build its request (run in the prefetch pool).
+
+        ``pixels=False`` (a backend that reads no pixels, :attr:`.backends.base.Backend.
+        reads_pixels`) leaves the video frames out of the request, and so need not decode
+        them: the record is the same (the frames each view was shown, the prompt, a clip that
+        cannot be decoded still a failure). Input transforms draw on the frames, so with any
+        the frames are decoded all the same.
+        """
         sid = row["sample_id"]
         filtered = self._filtered_row(row)
         if not filtered["views"]:
             raise media.MediaError(f"sample {sid!r}: no view is left after the task's view filter")
-        inputs = row_inputs(filtered, self.frames_per_view, max_side=self.max_side)
+        inputs = None
+        if not pixels and not self.transforms:
+            inputs = self._pixel_free_inputs(filtered)
+        if inputs is None:
+            inputs = row_inputs(filtered, self.frames_per_view, max_side=self.max_side)
         if not inputs:
             raise media.MediaError(f"sample {sid!r}: the frame budget leaves no view to show")
         originals = {}
@@ -169,11 +208,13 @@ class Solver:
         frame_indices: dict[str, list[int]] = {}
         for index, view in enumerate(inputs, start=1):
             images = [self._fit(im) for im in view.images()]
+            # Without pixels a video view holds no frames; it was shown as many as it sampled.
+            count = len(images) or (len(view.sampled.indices) if view.sampled is not None else 0)
             if view.media == "video":
                 content = (
                     "video clip"
                     if self.detector.video_input == "clip"
-                    else f"{len(images)} frames in chronological order"
+                    else f"{count} frames in chronological order"
                 )
             else:
                 content = "start and end frames"
@@ -186,7 +227,7 @@ class Solver:
                             name=view.name,
                             role=view.role,
                             camera=_CAMERA.get(view.role, view.role),
-                            count=len(images),
+                            count=count,
                             kind=view.media,
                             content=content,
                         ),

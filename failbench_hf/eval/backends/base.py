@@ -71,6 +71,10 @@ class Backend(ABC):
 
     #: How many requests the runner should hand over at once (a local batch, or API concurrency).
     batch_size: int = 1
+    #: Whether the backend looks at the images and video frames of a request. One that does
+    #: not (a baseline) gets requests without video frames, so the runner skips decoding them;
+    #: everything recorded stays the same (:meth:`failbench_hf.eval.solver.Solver.prepare`).
+    reads_pixels: bool = True
 
     @abstractmethod
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:

@@ -51,6 +51,9 @@ def _number(name: str, value: object, kind: type[int] | type[float]) -> Any:
 class BaselineBackend(Backend):
     """Answers ``failure``/``success`` by a fixed rule; never fails a request."""
 
+    #: The answer depends on the sample id alone, never on the frames.
+    reads_pixels = False
+
     def __init__(
         self,
         mode: str = "always_failure",
