@@ -239,6 +239,9 @@ class OpenAIBackend(ApiBackend):
             )
             key = "EMPTY"
         self._openai = openai
+        from openai.types.chat import ChatCompletion
+
+        self._completion = ChatCompletion
         self._connect(key, thread_name="openai-backend")
 
     async def _make_client(self) -> Any:
@@ -284,9 +287,8 @@ class OpenAIBackend(ApiBackend):
             if frames:
                 media = extra.setdefault("media_io_kwargs", {})
                 media.setdefault("video", {}).setdefault("num_frames", frames)
-        if extra:
-            body["extra_body"] = extra
-        return body
+        # Sent as the client's ``extra_body`` would be: its keys at the top of the JSON body.
+        return {**body, **extra}
 
     def _classify(self, exc: BaseException) -> ErrorInfo | None:
         openai = self._openai
@@ -312,7 +314,14 @@ class OpenAIBackend(ApiBackend):
         return None
 
     async def _send(self, prepared: dict[str, Any]) -> Any:
-        response = await self._client.chat.completions.create(**prepared)
+        # The body is final (built in a worker thread before its slot freed, :meth:`_prepare`),
+        # so it is posted as it is: ``chat.completions.create`` would first walk every part of
+        # it again against its typed schema, on the event loop, after the slot freed (~30 ms a
+        # request with 32 frames, serial across the loop's calls; issue 19 measured each round
+        # starting ~70 ms late). For our plain JSON bodies that walk changes nothing (tested).
+        response = await self._client.post(
+            "/chat/completions", cast_to=self._completion, body=prepared
+        )
         if not getattr(response, "choices", None):
             raise MalformedResponse("the server returned no choices")
         # The client does not validate responses: a choice without a message arrives as None.
