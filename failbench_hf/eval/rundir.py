@@ -78,13 +78,17 @@ def run_config(
     data: DatasetHandle,
     shard: tuple[int, int] | None,
     model_args: Mapping[str, Any] | None = None,
+    threads: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """What ``config.json`` records; secrets are dropped here, before anything is written.
 
     ``model_args`` are recorded as given (minus secrets) for the reader; they are already part
-    of the detector config, which is what a rerun is compared on.
+    of the detector config, which is what a rerun is compared on. ``threads`` is how a CPU
+    backend's threads were sized (:meth:`.backends.base.Backend.size_threads`), recorded only
+    when there is one; like the backend's own description it is outside :func:`compat_key`, so
+    a rerun on another machine (or a run from before it was recorded) still resumes.
     """
-    return {
+    config = {
         "model_args": drop_secrets(dict(model_args or {})),
         "failbench_version": __version__,
         # A task's transforms may carry a localizer's model_args, credentials included.
@@ -102,6 +106,9 @@ def run_config(
         },
         "shard": list(shard) if shard else None,
     }
+    if threads is not None:
+        config["threads"] = dict(threads)
+    return config
 
 
 def invalid_policy(config: Mapping[str, Any] | None) -> str:

@@ -35,7 +35,7 @@ from typing import Any
 from ..media import MediaError
 from .backends.base import Backend, ModelResponse, RequestFailure
 from .backends.factory import localizer_backend, make_backend
-from .backends.registry import backend_takes
+from .backends.registry import backend_class, backend_takes
 from .dataset import DatasetHandle, RunError, open_dataset, select_samples, shard_from_env
 from .join import join, reference_of
 from .predictions import (
@@ -57,7 +57,7 @@ from .rundir import (
     write_config,
     write_results,
 )
-from .schedule import drive
+from .schedule import drive, start_prefetch
 from .secrets import drop_secrets, run_secrets
 from .solver import PreparedSample, Solver
 from .tasks import (
@@ -222,9 +222,7 @@ def _plan(opts: RunOptions) -> RunPlan:
         raise RunError(
             f"task {task.name!r}: no sample selected (shard {shard}, limit {opts.limit})"
         )
-    config = run_config(task, detector, data, shard, opts.model_args)
-    if localizers:
-        config["localizers"] = [drop_secrets(loc.raw) for _, loc in localizers]
+    config = _run_config(task, detector, localizers, data, shard, opts.model_args)
     secrets = run_secrets(
         {
             **detector.backend_options,
@@ -237,6 +235,21 @@ def _plan(opts: RunOptions) -> RunPlan:
         opts, task, detector, localizers, out, shard, data, solver, allowed, selected, config,
         secrets, what,
     )  # fmt: skip
+
+
+def _run_config(
+    task: TaskConfig,
+    detector: DetectorConfig,
+    localizers: list[tuple[TransformConfig, DetectorConfig]],
+    data: DatasetHandle,
+    shard: tuple[int, int] | None,
+    model_args: dict[str, Any],
+    threads: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    config = run_config(task, detector, data, shard, model_args, threads=threads)
+    if localizers:
+        config["localizers"] = [drop_secrets(loc.raw) for _, loc in localizers]
+    return config
 
 
 def _media_cache() -> Path:
@@ -266,6 +279,8 @@ def _execute(plan: RunPlan) -> RunSummary:
     helper_backends: list[Backend] = []
     summary = RunSummary(out, len(plan.selected), 0, 0, 0, None, [])
     store: PredictionStore | None = None
+    started: Any = None
+    window = _Window(plan.opts)
     try:
         with RunFolder(out) as folder:
             # -- checks: nothing is written until they all pass ---------------------------
@@ -275,7 +290,16 @@ def _execute(plan: RunPlan) -> RunSummary:
             summary.n_done_before = len(plan.selected) - len(pending)
             if pending:
                 _start_localizers(plan, helper_backends)
+                # The first samples are prepared while the model loads (imports, weights): the
+                # checks above have passed, and nothing prepared is reported before _evaluate.
+                started = _start_early(plan, pending, window)
                 backend = (opts.backend_factory or make_backend)(plan.detector, opts.concurrency)
+                threads = backend.size_threads(max(1, opts.prefetch_workers))
+                if threads is not None:
+                    plan.config = _run_config(
+                        plan.task, plan.detector, plan.localizers, plan.data, plan.shard,
+                        opts.model_args, threads,
+                    )  # fmt: skip
             # -- the run: from here on, files are written --------------------------------
             folder.started = True
             try:
@@ -284,7 +308,8 @@ def _execute(plan: RunPlan) -> RunSummary:
                 if backend is not None:
                     record_backend(out, backend)
                 store = PredictionStore(out / PREDICTIONS_FILE)
-                _evaluate(plan, backend, store, pending, summary)
+                _evaluate(plan, backend, store, pending, summary, window, started)
+                started = None
                 store.close()
                 _write_results(plan, summary)
             except KeyboardInterrupt:
@@ -305,6 +330,9 @@ def _execute(plan: RunPlan) -> RunSummary:
                     " the same command to continue"
                 ) from exc
     finally:
+        if started is not None:
+            with contextlib.suppress(Exception):
+                started.close()
         if store is not None:
             with contextlib.suppress(OSError):
                 store.close()
@@ -354,49 +382,85 @@ def _write_results(plan: RunPlan, summary: RunSummary) -> None:
 # --- the loop ------------------------------------------------------------------------------------
 
 
+class _Window:
+    """The prefetch window: how many samples are prepared ahead, and of how many bytes.
+
+    It holds the next batch, so it is ready when a slot frees (a window smaller than a batch
+    left the API idle while the rest of the batch decoded: the throughput benchmark measured
+    0.15 of C/L at C=8). Its memory is bounded by decoded bytes, not by this count (a 4K sample
+    is ~1 GB of frames). The batch is the backend's, known once it is built; a prefetch begun
+    before (:func:`_start_early`) reads the depth at each step and widens then.
+    """
+
+    def __init__(self, opts: RunOptions) -> None:
+        self.opts, self.batch_size = opts, 1
+        self.max_bytes = int(opts.prefetch_mb * 2**20) if opts.prefetch_mb else None
+
+    def depth(self) -> int:
+        opts = self.opts
+        return opts.prefetch_depth or max(4, 2 * opts.prefetch_workers, self.batch_size)
+
+
+def _preparer(plan: RunPlan, pixels: bool) -> Callable[[int], PreparedSample]:
+    def prepare(i: int) -> PreparedSample:
+        return plan.solver.prepare(plan.data.dataset[i], pixels=pixels)
+
+    return prepare
+
+
+def _start_early(plan: RunPlan, pending: list[int], window: _Window) -> Any:
+    """The prefetch, begun before the backend is built (:func:`.schedule.start_prefetch`), or
+    None where it must wait for it: input transforms call their localizer while preparing (a
+    model call before the detector is known to start), and a ``backend_factory``'s backend is
+    not known to read pixels or not until it exists."""
+    if plan.solver.transforms or plan.opts.backend_factory is not None:
+        return None
+    pixels = bool(getattr(backend_class(plan.detector.backend), "reads_pixels", True))
+    return start_prefetch(
+        pending,
+        _preparer(plan, pixels),
+        workers=plan.opts.prefetch_workers,
+        depth=window.depth,
+        max_bytes=window.max_bytes,
+    )
+
+
 def _evaluate(
     plan: RunPlan,
     backend: Backend | None,
     store: PredictionStore,
     pending: list[int],
     summary: RunSummary,
+    window: _Window,
+    started: Any = None,
 ) -> None:
     """Ask ``backend`` for every pending sample; answers go to ``store``, failures to the
-    failure log (:class:`.rundir.FailureLog`) and ``summary``."""
-    opts, data, solver = plan.opts, plan.data, plan.solver
+    failure log (:class:`.rundir.FailureLog`) and ``summary``. ``started``: the prefetch of
+    ``pending`` begun while the backend loaded (:func:`_start_early`)."""
+    opts = plan.opts
     # Opened (and so emptied) even with nothing to ask: the old failures are retried now.
     with FailureLog(summary.out, plan.secrets) as log:
         if not pending or backend is None:
             return
         batch_size = max(1, int(getattr(backend, "batch_size", 1) or 1))
-        # The window holds the next batch, so it is ready when a slot frees (a window smaller
-        # than a batch left the API idle while the rest of the batch decoded: the throughput
-        # benchmark measured 0.15 of C/L at C=8). Its memory is bounded by decoded bytes, not by
-        # this count (a 4K sample is ~1 GB of frames).
-        depth = opts.prefetch_depth or max(4, 2 * opts.prefetch_workers, batch_size)
-        max_bytes = int(opts.prefetch_mb * 2**20) if opts.prefetch_mb else None
+        window.batch_size = batch_size
         bar = _progress(
             opts.progress, summary.n_selected, summary.n_done_before, plan.task, plan.detector
         )
         outcomes = _Outcomes(plan, store, log, summary, bar)
-
-        pixels = bool(getattr(backend, "reads_pixels", True))
-
-        def prepare(i: int) -> PreparedSample:
-            return solver.prepare(data.dataset[i], pixels=pixels)
-
         try:
             drive(
                 pending,
-                prepare,
+                _preparer(plan, bool(getattr(backend, "reads_pixels", True))),
                 backend.generate,
                 outcomes.batch_done,
                 outcomes.prepare_failed,
                 batch_size=batch_size,
                 concurrency=_batches_in_flight(opts, plan.detector),
                 workers=opts.prefetch_workers,
-                depth=depth,
-                max_bytes=max_bytes,
+                depth=window.depth(),
+                max_bytes=window.max_bytes,
+                started=started,
             )
         finally:
             bar.close()

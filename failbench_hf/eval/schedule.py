@@ -11,6 +11,7 @@ knows of run folders or datasets: the runner passes its own ``prepare``, ``gener
 from __future__ import annotations
 
 import contextlib
+import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -24,7 +25,7 @@ def prefetch(
     prepare: Callable[[Any], Any],
     *,
     workers: int = 2,
-    depth: int = 8,
+    depth: int | Callable[[], int] = 8,
     max_bytes: int | None = None,
     size_of: Callable[[Any], int] | None = None,
 ) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
@@ -36,8 +37,10 @@ def prefetch(
     largest size seen so far) fit in the budget. A count alone let a few 4K samples hold
     gigabytes; at least one item is always in the window, so a sample larger than the budget
     still goes through, alone. Until a first size is known, one item starts at a time.
+    ``depth`` may be a callable, read at each step: a prefetch started before the backend
+    exists (:func:`start_prefetch`) widens to the backend's batch once it is known.
     """
-    depth = max(1, depth)
+    window_size = depth if callable(depth) else (lambda: depth)
     workers = max(1, workers)
     pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="prefetch")
     window: deque[tuple[Any, Future]] = deque()
@@ -58,7 +61,7 @@ def prefetch(
         return sizes[id(fut)]
 
     def full() -> bool:
-        if len(window) >= depth:
+        if len(window) >= max(1, window_size()):
             return True
         if max_bytes is None or size_of is None or not window:
             return False
@@ -82,6 +85,72 @@ def prefetch(
         for _, fut in window:
             fut.cancel()
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _Started(Iterator[Any]):
+    """An iterator whose first item is asked for at once, on its own thread, so the work
+    behind it (opening the first clips) runs while the caller does something else."""
+
+    def __init__(self, it: Iterator[Any]) -> None:
+        self._it = it
+        self._first: tuple[bool, Any] | None = None
+        self._thread: threading.Thread | None = threading.Thread(
+            target=self._fetch, name="prefetch-start", daemon=True
+        )
+        self._thread.start()
+
+    def _fetch(self) -> None:
+        try:
+            self._first = (True, next(self._it))
+        except BaseException as exc:  # handed to the consumer, who sees it where it always did
+            self._first = (False, exc)
+
+    def _join(self) -> tuple[bool, Any] | None:
+        if self._thread is None:
+            return None
+        self._thread.join()
+        self._thread = None
+        first, self._first = self._first, None
+        return first
+
+    def __next__(self) -> Any:
+        first = self._join()
+        if first is None:
+            return next(self._it)
+        ok, value = first
+        if not ok:
+            raise value
+        return value
+
+    def close(self) -> None:
+        self._join()
+        close = getattr(self._it, "close", None)
+        if close is not None:
+            close()
+
+
+def start_prefetch(
+    items: Iterable[Any],
+    prepare: Callable[[Any], Any],
+    *,
+    workers: int,
+    depth: Callable[[], int],
+    max_bytes: int | None = None,
+) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
+    """:func:`prefetch` as :func:`drive` runs it, started now: its pool begins preparing the
+    first items while the caller loads the model. Nothing it finds is reported before
+    :func:`drive` consumes it (pass it as ``started``), so errors arrive where they always did;
+    ``close()`` it if the run stops before that."""
+    return _Started(
+        prefetch(
+            items,
+            prepare,
+            workers=workers,
+            depth=depth,
+            max_bytes=max_bytes,
+            size_of=request_nbytes if max_bytes is not None else None,
+        )
+    )
 
 
 def request_nbytes(prep: Any) -> int:
@@ -123,13 +192,14 @@ def drive(
     workers: int,
     depth: int,
     max_bytes: int | None = None,
+    started: Iterator[tuple[Any, Any | None, BaseException | None]] | None = None,
 ) -> None:
     """Prefetch -> batches of ``batch_size`` -> ``generate`` (``concurrency`` batches in
     flight) -> ``handle`` in submission order, on the calling thread (so records are appended
     by one thread only). An exception from ``generate`` or ``handle`` (or Ctrl-C) stops
     everything; the batches still in flight then finish (the pool waits for them anyway) and
     the answers they got are handled before the error propagates, so no paid-for answer is
-    lost."""
+    lost. ``started`` is the same prefetch begun earlier (:func:`start_prefetch`)."""
     with ThreadPoolExecutor(concurrency, thread_name_prefix="generate") as pool:
         inflight: deque[tuple[list[PreparedSample], Future]] = deque()
 
@@ -143,13 +213,17 @@ def drive(
             batch: list[PreparedSample] = []
             # closing(): an error while handling results stops the decoding pool at once
             # rather than whenever the generator is garbage-collected.
-            stream = prefetch(
-                items,
-                prepare,
-                workers=workers,
-                depth=depth,
-                max_bytes=max_bytes,
-                size_of=request_nbytes if max_bytes is not None else None,
+            stream = (
+                started
+                if started is not None
+                else prefetch(
+                    items,
+                    prepare,
+                    workers=workers,
+                    depth=depth,
+                    max_bytes=max_bytes,
+                    size_of=request_nbytes if max_bytes is not None else None,
+                )
             )
             with contextlib.closing(stream):
                 for item, prep, err in stream:

@@ -80,6 +80,11 @@ class Backend(ABC):
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:
         """One result per request, in the order given."""
 
+    def size_threads(self, decode_threads: int) -> dict[str, Any] | None:
+        """Share the CPU with the runner's ``decode_threads`` media decoders, if the backend
+        computes on the CPU; returns what was chosen (recorded in ``config.json``) or None."""
+        return None
+
     def describe(self) -> dict[str, Any]:
         """What to record in ``config.json`` about this backend; must hold no secret."""
         return {"backend": type(self).__name__}

@@ -41,6 +41,7 @@ import inspect
 import json
 import logging
 import math
+import os
 import re
 import time
 from collections.abc import Mapping, Sequence
@@ -199,6 +200,39 @@ def options_from_served(
     if "device" not in out:
         out["device"] = translated["device"] = "cuda" if cuda_available else "cpu"
     return out, {"backend": backend, "dropped": sorted(dropped), "translated": translated}
+
+
+#: The environment variables with which a user sizes torch's CPU threads themselves.
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
+    return os.cpu_count() or 1
+
+
+def cpu_threads(torch: Any, decode_threads: int, environ: Mapping[str, str] = os.environ) -> dict:
+    """Size torch's intra-op threads against the runner's media decoders; what was chosen.
+
+    torch starts one intra-op thread per core, and the runner decodes the next samples on
+    ``decode_threads`` threads meanwhile: on 2 cores the two spin against each other (issue 19
+    measured the model time tripling, 1.4 s -> 4.1 s, beside a one-core neighbour). So torch
+    gets the cores the decoders leave, at least one. A user who sized the threads (``$OMP_NUM_
+    THREADS``, ``$MKL_NUM_THREADS``, or ``torch.set_num_threads`` before the run, seen as a
+    count other than torch's default of one per core) keeps their choice; it is recorded too.
+    """
+    cores, current = _cores(), int(torch.get_num_threads())
+    record: dict[str, Any] = {"cores": cores, "decode_threads": int(decode_threads)}
+    for name in THREAD_ENV:
+        if str(environ.get(name, "")).strip():
+            return {**record, "torch_intra_op": current, "set_by": f"${name}"}
+    if current != cores:
+        return {**record, "torch_intra_op": current, "set_by": "torch.set_num_threads"}
+    chosen = max(1, cores - max(0, int(decode_threads)))
+    if chosen != current:
+        torch.set_num_threads(chosen)
+    return {**record, "torch_intra_op": chosen, "set_by": "failbench (cores - decode threads)"}
 
 
 class TransformersBackend(Backend):
@@ -605,6 +639,13 @@ class TransformersBackend(Backend):
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:
         """One result per request, in order, batching requests with equal decoding settings."""
         return run_by_generation(requests, self._run_group)
+
+    def size_threads(self, decode_threads: int) -> dict[str, Any] | None:
+        """On the CPU, torch's intra-op threads get the cores the decoders leave
+        (:func:`cpu_threads`); GPUs and ``device=auto`` are left alone."""
+        if self.device != "cpu":
+            return None
+        return cpu_threads(self._torch, decode_threads)
 
     def describe(self) -> dict[str, Any]:
         """Settings for ``config.json``, with library versions and the weights' commit."""
