@@ -16,7 +16,15 @@ the first request reaching the server and the last answer leaving it (the one-of
 the dataset and decoding the first batch, is reported apart, as "start"). The table prints each
 client's answers/s and its ratio to ``C / L``; the issue's target is a runner ratio of at least 0.9.
 
-Run: ``python benchmarks/throughput.py`` (``--help`` for options). Nothing is downloaded.
+**Side by side** (``--side-by-side``, issue 19 item 5): the runner of this tree and of the old
+code (the merge-base ``25330da`` extracted with ``git archive``, or ``--old DIR``), each in its
+own process against the same server, on the mini dataset (55 samples, 32 frames per view) at
+``C`` = 8 and ``L`` = 1 s by default, repetitions interleaved. Efficiency is the ideal
+``ceil(n / C) x L`` over the time from the first request's arrival to the last answer; the issue
+measured 0.92-0.93 for the old code and asks 0.95 or better.
+
+Run: ``python benchmarks/throughput.py`` (``--help`` for options; ``--side-by-side --reps 3``).
+Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -202,6 +210,85 @@ def runner(
     return server.steady_rate(), min(server.starts) - started
 
 
+_CHILD = """
+import dataclasses, json, sys
+from pathlib import Path
+from failbench_hf.eval.runner import RunOptions, run_eval
+from failbench_hf.eval.tasks import load_task
+a = json.loads(sys.argv[1])
+task = load_task("failbench")
+if a["frames"]:
+    task = dataclasses.replace(task, frames_per_view=a["frames"])
+s = run_eval(RunOptions(task=task, detector="openai-generic", out=Path(a["out"]),
+    dataset=a["dataset"], model_args={"model": "m", "base_url": a["base_url"], "max_retries": 3,
+    "backoff_base_s": 0.05}, concurrency=a["c"], limit=a["n"], progress=False,
+    print_table=False))
+sys.exit(1 if s.pending else 0)
+"""
+
+
+def side_by_side(args: argparse.Namespace) -> None:
+    """This tree's runner against the old code's, interleaved, against one server."""
+    import math
+    import shutil
+    import statistics
+    import subprocess
+
+    c, latency = int(args.concurrency.split(",")[0]), args.latency
+    tmp = Path(tempfile.mkdtemp(prefix="failbench-throughput-sbs-"))
+    cache = tmp / "cache"
+    os.environ["FAILBENCH_CACHE"] = str(cache)
+    old = args.old
+    if old is None:
+        old = tmp / "old-src"
+        old.mkdir()
+        tar = subprocess.run(
+            ["git", "-C", str(REPO), "archive", "25330da"], check=True, capture_output=True
+        ).stdout
+        subprocess.run(["tar", "-x", "-C", str(old)], input=tar, check=True)
+    from failbench_hf.builder.mini import ensure_mini_dataset
+
+    dataset = str(ensure_mini_dataset(cache / "mini-build"))
+    n = args.n or 55
+    server = DelayServer(latency)
+    ideal = math.ceil(n / c) * latency
+    spans: dict[str, list[float]] = {"old": [], "new": []}
+    load_before = os.getloadavg()
+    env = {k: v for k, v in os.environ.items() if k != "OPENAI_API_KEY"}
+    for rep in range(args.reps + 1):  # round 0 is an untimed warm-up (media cache, OS files)
+        for which in ("old", "new") if rep % 2 else ("new", "old"):
+            src = old if which == "old" else REPO
+            params = {"frames": args.frames_sbs, "out": str(tmp / f"run-{which}-{rep}"),
+                      "dataset": dataset, "base_url": server.base_url, "c": c, "n": n}  # fmt: skip
+            server.reset()
+            subprocess.run(
+                [sys.executable, "-c", _CHILD, json.dumps(params)],
+                env={**env, "PYTHONPATH": str(src)}, cwd=tmp, check=True,
+            )  # fmt: skip
+            span = max(server.ends) - min(server.starts)
+            if rep:
+                spans[which].append(span)
+                print(f"round {rep}: {which}: {span:.3f} s, {ideal / span:.3f}", file=sys.stderr)
+    server.stop()
+    load_after = os.getloadavg()
+    print(f"loopback OpenAI-compatible server, L = {latency:g} s, --concurrency {c}, {n} mini")
+    print(f"samples ({args.frames_sbs or 32} frames per view); ideal {ideal:g} s")
+    print(f"({math.ceil(n / c)} rounds x L); median [min-max] of {args.reps} interleaved runs;")
+    print(f"load average {load_before[0]:.1f} before, {load_after[0]:.1f} after (shared machine)")
+    print()
+    print("| runner | first arrival -> last answer, s | efficiency (ideal / span) | new / old |")
+    print("|---|---:|---:|---:|")
+    base = statistics.median(spans["old"])
+    for which in ("old", "new"):
+        v = spans[which]
+        med = statistics.median(v)
+        print(
+            f"| {which} | {med:.3f} [{min(v):.3f}-{max(v):.3f}] | {ideal / med:.3f}"
+            f" [{ideal / max(v):.3f}-{ideal / min(v):.3f}] | {med / base:.3f} |"
+        )
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--latency", type=float, default=0.5, help="server delay L, seconds")
@@ -210,8 +297,20 @@ def main() -> None:
     )
     parser.add_argument("--rounds", type=int, default=20, help="samples per run = rounds x C")
     parser.add_argument("--frames", type=int, default=2, help="frames per view sent")
+    parser.add_argument("--side-by-side", action="store_true", help="this tree vs the old code")
+    parser.add_argument("--old", type=Path, help="the old source tree (default: 25330da)")
+    parser.add_argument("--reps", type=int, default=3, help="side by side: repetitions")
+    parser.add_argument("--n", type=int, help="side by side: samples (default: all 55)")
+    parser.add_argument("--frames-sbs", type=int, help="side by side: frames per view (32)")
     args = parser.parse_args()
     os.environ.pop("OPENAI_API_KEY", None)
+    if args.side_by_side:
+        if args.latency == 0.5 and "--latency" not in sys.argv:
+            args.latency = 1.0
+        if "--concurrency" not in sys.argv:
+            args.concurrency = "8"
+        side_by_side(args)
+        return
     levels = [int(c) for c in args.concurrency.split(",")]
     server = DelayServer(args.latency)
     rows = []
