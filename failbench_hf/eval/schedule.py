@@ -141,15 +141,20 @@ def start_prefetch(
     first items while the caller loads the model. Nothing it finds is reported before
     :func:`drive` consumes it (pass it as ``started``), so errors arrive where they always did;
     ``close()`` it if the run stops before that."""
-    return _Started(
-        prefetch(
-            items,
-            prepare,
-            workers=workers,
-            depth=depth,
-            max_bytes=max_bytes,
-            size_of=request_nbytes if max_bytes is not None else None,
-        )
+    return _Started(_prepared(items, prepare, workers, depth, max_bytes))
+
+
+def _prepared(
+    items: Iterable[Any],
+    prepare: Callable[[Any], Any],
+    workers: int,
+    depth: int | Callable[[], int],
+    max_bytes: int | None,
+) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
+    """The prefetch :func:`drive` consumes: bounded by bytes when ``max_bytes`` is given."""
+    size_of = request_nbytes if max_bytes is not None else None
+    return prefetch(
+        items, prepare, workers=workers, depth=depth, max_bytes=max_bytes, size_of=size_of
     )
 
 
@@ -213,18 +218,7 @@ def drive(
             batch: list[PreparedSample] = []
             # closing(): an error while handling results stops the decoding pool at once
             # rather than whenever the generator is garbage-collected.
-            stream = (
-                started
-                if started is not None
-                else prefetch(
-                    items,
-                    prepare,
-                    workers=workers,
-                    depth=depth,
-                    max_bytes=max_bytes,
-                    size_of=request_nbytes if max_bytes is not None else None,
-                )
-            )
+            stream = started or _prepared(items, prepare, workers, depth, max_bytes)
             with contextlib.closing(stream):
                 for item, prep, err in stream:
                     if err is not None:
