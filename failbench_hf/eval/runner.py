@@ -294,7 +294,9 @@ def _execute(plan: RunPlan) -> RunSummary:
                 # checks above have passed, and nothing prepared is reported before _evaluate.
                 started = _start_early(plan, pending, window)
                 backend = (opts.backend_factory or make_backend)(plan.detector, opts.concurrency)
-                threads = backend.size_threads(max(1, opts.prefetch_workers))
+                # Duck-typed backends (a backend_factory's) need not have the hook.
+                size_threads = getattr(backend, "size_threads", None)
+                threads = size_threads(max(1, opts.prefetch_workers)) if size_threads else None
                 if threads is not None:
                     plan.config = _run_config(
                         plan.task, plan.detector, plan.localizers, plan.data, plan.shard,

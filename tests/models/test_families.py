@@ -24,6 +24,7 @@ from pathlib import Path
 import pytest
 
 from failbench_hf.cli import main
+from failbench_hf.eval.backends import hf_messages as hm
 from failbench_hf.eval.backends import transformers_backend as tb
 from failbench_hf.eval.predictions import read_predictions
 from failbench_hf.eval.tasks import load_detector
@@ -157,7 +158,7 @@ def drop_two_frames(monkeypatch) -> None:
     def tampered(request):
         for role, parts in original(request):
             yield role, [
-                p if p.kind != "video" else tb.Part(
+                p if p.kind != "video" else hm.Part(
                     "video", frames=p.frames[:-2], fps=p.fps,
                     frame_indices=p.frame_indices and p.frame_indices[:-2],
                     source_fps=p.source_fps, source_frames=p.source_frames,
@@ -165,7 +166,9 @@ def drop_two_frames(monkeypatch) -> None:
                 for p in parts
             ]  # fmt: skip
 
+    # Both modules read the parts: the backend, and its prompt formatting (hf_messages).
     monkeypatch.setattr(tb, "iter_messages", tampered)
+    monkeypatch.setattr(hm, "iter_messages", tampered)
 
 
 NEGATIVE = [c for c in CASES if c.detector in (
