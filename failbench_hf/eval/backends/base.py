@@ -71,10 +71,19 @@ class Backend(ABC):
 
     #: How many requests the runner should hand over at once (a local batch, or API concurrency).
     batch_size: int = 1
+    #: Whether the backend looks at the images and video frames of a request. One that does
+    #: not (a baseline) gets requests without video frames, so the runner skips decoding them;
+    #: everything recorded stays the same (:meth:`failbench_hf.eval.solver.Solver.prepare`).
+    reads_pixels: bool = True
 
     @abstractmethod
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:
         """One result per request, in the order given."""
+
+    def size_threads(self, decode_threads: int) -> dict[str, Any] | None:
+        """Share the CPU with the runner's ``decode_threads`` media decoders, if the backend
+        computes on the CPU; returns what was chosen (recorded in ``config.json``) or None."""
+        return None
 
     def describe(self) -> dict[str, Any]:
         """What to record in ``config.json`` about this backend; must hold no secret."""

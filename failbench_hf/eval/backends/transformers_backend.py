@@ -41,6 +41,7 @@ import inspect
 import json
 import logging
 import math
+import os
 import re
 import time
 from collections.abc import Mapping, Sequence
@@ -49,113 +50,30 @@ from typing import Any
 
 from .base import Backend, BackendError, ModelRequest, ModelResponse, ModelResult, RequestFailure
 from .common import (
-    Part,
     as_bool,
     as_choice,
     as_int,
     iter_messages,
-    request_error,
     run_by_generation,
 )
+from .hf_messages import to_hf_messages, to_plain_prompt, video_metadata, video_parts
 from .openai_backend import parse_mapping
 from .reasoning import split_reasoning
+
+# The prompt formatting moved to .hf_messages; importable from here as before.
+__all__ = [
+    "TransformersBackend",
+    "options_from_served",
+    "to_hf_messages",
+    "to_plain_prompt",
+    "video_metadata",
+    "video_parts",
+]
 
 log = logging.getLogger(__name__)
 
 _DTYPES = ("auto", "float32", "float16", "bfloat16")
 _REASONING_TAG = re.compile(r"</?think>", re.IGNORECASE)
-
-
-def to_hf_messages(request: ModelRequest, video_as: str = "frames") -> list[dict[str, Any]]:
-    """The request as a transformers chat conversation (a pure function).
-
-    Images stay PIL images (``{"type": "image", "image": img}``); a video becomes one image part
-    per frame, or, with ``video_as=video``, one ``{"type": "video", "video": [frames]}`` part
-    holding the decoded frames (its metadata comes from :func:`video_metadata`). A video part
-    without decoded frames is an error: a file path is never handed to the processor.
-    """
-    out: list[dict[str, Any]] = []
-    for role, parts in iter_messages(request):
-        content: list[dict[str, Any]] = []
-        for part in parts:
-            if part.kind == "text":
-                content.append({"type": "text", "text": part.text})
-            elif part.kind == "image":
-                content.append({"type": "image", "image": part.image})
-            elif not part.frames:
-                raise request_error(
-                    request,
-                    "video part has no decoded frames; the transformers backend is shown the "
-                    "frames the task sampled and never re-decodes a clip file",
-                )
-            elif video_as == "frames":
-                content.extend({"type": "image", "image": frame} for frame in part.frames)
-            else:
-                content.append({"type": "video", "video": list(part.frames)})
-        out.append({"role": role, "content": content})
-    return out
-
-
-def video_parts(request: ModelRequest) -> list[Part]:
-    """The request's video parts, in the order the processor collects them."""
-    return [p for _, parts in iter_messages(request) for p in parts if p.kind == "video"]
-
-
-def video_metadata(part: Part) -> dict[str, Any]:
-    """``transformers.video_utils.VideoMetadata`` fields for one video part's decoded frames.
-
-    With the runner's frame positions and the stream's rate, each frame's timestamp is its real
-    time in the clip (index / fps, what Qwen3-VL writes as ``<t seconds>`` and Qwen2.5-VL turns
-    into its temporal position ids). Without them (a request built by hand) the frames are
-    taken as consecutive at the part's ``fps``.
-    """
-    width, height = part.frames[0].size
-    if part.frame_indices is not None and part.source_fps:
-        total = part.source_frames or (max(part.frame_indices) + 1)
-        return {
-            "total_num_frames": total,
-            "fps": part.source_fps,
-            "frames_indices": list(part.frame_indices),
-            "duration": total / part.source_fps,
-            "width": width,
-            "height": height,
-        }
-    n = len(part.frames)
-    return {
-        "total_num_frames": n,
-        "fps": part.fps,
-        "frames_indices": list(range(n)),
-        "duration": n / part.fps if part.fps else None,
-        "width": width,
-        "height": height,
-    }
-
-
-def to_plain_prompt(request: ModelRequest, image_token: str) -> tuple[str, list[Any]]:
-    """The request as one prompt string plus its images, for processors without a chat template.
-
-    Parts are joined in order with single spaces, each image (and each video frame) standing as
-    ``image_token``, which the processor expands. That is, e.g., PaliGemma / I-FailSense's
-    ``<image> <image> evaluate en <task>``. Only system and user turns are allowed.
-    """
-    pieces: list[str] = []
-    images: list[Any] = []
-    for role, parts in iter_messages(request):
-        if role == "assistant":
-            raise request_error(request, "prompt_format=plain cannot carry assistant turns")
-        for part in parts:
-            if part.kind == "text":
-                if part.text:
-                    pieces.append(part.text)
-            elif part.kind == "image":
-                pieces.append(image_token)
-                images.append(part.image)
-            elif part.frames:
-                pieces.extend([image_token] * len(part.frames))
-                images.extend(part.frames)
-            else:
-                raise request_error(request, "prompt_format=plain needs the video's frames")
-    return " ".join(pieces), images
 
 
 def _adapter_base(transformers: Any, model: str, revision: str | None) -> str | None:
@@ -282,6 +200,39 @@ def options_from_served(
     if "device" not in out:
         out["device"] = translated["device"] = "cuda" if cuda_available else "cpu"
     return out, {"backend": backend, "dropped": sorted(dropped), "translated": translated}
+
+
+#: The environment variables with which a user sizes torch's CPU threads themselves.
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _cores() -> int:
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
+    return os.cpu_count() or 1
+
+
+def cpu_threads(torch: Any, decode_threads: int, environ: Mapping[str, str] = os.environ) -> dict:
+    """Size torch's intra-op threads against the runner's media decoders; what was chosen.
+
+    torch starts one intra-op thread per core, and the runner decodes the next samples on
+    ``decode_threads`` threads meanwhile: on 2 cores the two spin against each other (issue 19
+    measured the model time tripling, 1.4 s -> 4.1 s, beside a one-core neighbour). So torch
+    gets the cores the decoders leave, at least one. A user who sized the threads (``$OMP_NUM_
+    THREADS``, ``$MKL_NUM_THREADS``, or ``torch.set_num_threads`` before the run, seen as a
+    count other than torch's default of one per core) keeps their choice; it is recorded too.
+    """
+    cores, current = _cores(), int(torch.get_num_threads())
+    record: dict[str, Any] = {"cores": cores, "decode_threads": int(decode_threads)}
+    for name in THREAD_ENV:
+        if str(environ.get(name, "")).strip():
+            return {**record, "torch_intra_op": current, "set_by": f"${name}"}
+    if current != cores:
+        return {**record, "torch_intra_op": current, "set_by": "torch.set_num_threads"}
+    chosen = max(1, cores - max(0, int(decode_threads)))
+    if chosen != current:
+        torch.set_num_threads(chosen)
+    return {**record, "torch_intra_op": chosen, "set_by": "failbench (cores - decode threads)"}
 
 
 class TransformersBackend(Backend):
@@ -688,6 +639,13 @@ class TransformersBackend(Backend):
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:
         """One result per request, in order, batching requests with equal decoding settings."""
         return run_by_generation(requests, self._run_group)
+
+    def size_threads(self, decode_threads: int) -> dict[str, Any] | None:
+        """On the CPU, torch's intra-op threads get the cores the decoders leave
+        (:func:`cpu_threads`); GPUs and ``device=auto`` are left alone."""
+        if self.device != "cpu":
+            return None
+        return cpu_threads(self._torch, decode_threads)
 
     def describe(self) -> dict[str, Any]:
         """Settings for ``config.json``, with library versions and the weights' commit."""
