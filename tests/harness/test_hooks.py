@@ -9,7 +9,7 @@ import datasets
 import numpy as np
 import pytest
 
-from failbench_hf import harness, media
+from failbench_hf import harness, harness_media, media
 from failbench_hf.eval.dataset import content_fingerprint
 
 from .common import REPO, require_harness
@@ -184,7 +184,7 @@ def test_a_warm_cache_reads_no_media_and_probes_no_clip(harness_cache, monkeypat
         raise AssertionError("a warm cache opened a clip")
 
     monkeypatch.setattr(av, "open", no_probe)
-    monkeypatch.setattr(harness, "_write_media", no_probe)
+    monkeypatch.setattr(harness_media, "_write_media", no_probe)
     assert _handed(ds) == first
 
 
