@@ -12,8 +12,9 @@ full 2,197-row build (``failbench fixtures --scale full`` + ``failbench build``,
 
 Two implementations, interleaved, ``--repeats`` times, medians with min and max:
 
-* **old**: ``failbench_hf/harness.py`` at ``--baseline`` (default ``b2ffec6``, read with ``git
-  show`` and imported as a module of the package): files trusted by their size, every clip
+* **old**: the media step at ``--baseline`` (default ``b2ffec6``: ``failbench_hf/harness.py``;
+  ``failbench_hf/harness_media.py`` at a revision that has it), read with ``git show`` and
+  imported as a module of the package; at b2ffec6, files trusted by their size, every clip
   opened with PyAV on every pass to look for AV1;
 * **new**: the working tree's: a record of what was written (content digest and ``lstat``),
   trusted on a warm cache; no media read, hashed or probed.
@@ -55,17 +56,31 @@ def _full_build(workdir: Path) -> Path:
     return dataset
 
 
+#: Where the media step's code lived, newest first: ``harness_media.py`` since issue 15 split it
+#: out of ``harness.py`` (which then only re-exports ``process_docs``, so loading it at a newer
+#: revision would time the working tree's media step twice).
+_MEDIA_STEP_FILES = ("failbench_hf/harness_media.py", "failbench_hf/harness.py")
+
+
 def _old_harness(revision: str) -> ModuleType | None:
-    """``failbench_hf/harness.py`` at ``revision``, as the module ``failbench_hf._harness_old``."""
-    try:
-        source = subprocess.run(
-            ["git", "-C", str(REPO), "show", f"{revision}:failbench_hf/harness.py"],
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-    except (OSError, subprocess.CalledProcessError) as exc:
-        print(f"old implementation skipped: cannot read it at {revision} ({exc})", file=sys.stderr)
+    """The media step's module at ``revision`` (:data:`_MEDIA_STEP_FILES`), as the module
+    ``failbench_hf._harness_old``."""
+    source = None
+    for path in _MEDIA_STEP_FILES:
+        try:
+            source = subprocess.run(
+                ["git", "-C", str(REPO), "show", f"{revision}:{path}"],
+                check=True,
+                capture_output=True,
+                text=True,
+            ).stdout
+            break
+        except (OSError, subprocess.CalledProcessError) as exc:
+            error = exc
+    if source is None:
+        print(
+            f"old implementation skipped: cannot read it at {revision} ({error})", file=sys.stderr
+        )
         return None
     name = "failbench_hf._harness_old"
     spec = importlib.util.spec_from_loader(name, loader=None)
@@ -73,7 +88,7 @@ def _old_harness(revision: str) -> ModuleType | None:
     module = importlib.util.module_from_spec(spec)
     module.__package__ = "failbench_hf"
     sys.modules[name] = module
-    exec(compile(source, f"<harness.py at {revision}>", "exec"), module.__dict__)  # noqa: S102
+    exec(compile(source, f"<{path} at {revision}>", "exec"), module.__dict__)  # noqa: S102
     return module
 
 

@@ -1,17 +1,15 @@
 """FailBench inside lmms-eval and lm-eval: the functions their task YAMLs call by ``!function``.
 
 ``tasks/lmms_eval/`` (lmms-eval's own format) and ``tasks/lm_eval/`` (lm-eval's) hold only YAML;
-every hook they name lives here and calls the package, so a harness run and ``failbench eval``
-share one implementation of each rule:
+every hook they name is an attribute of this module (``!function failbench_hf.harness.<name>``)
+and calls the package, so a harness run and ``failbench eval`` share one implementation of each
+rule:
 
-* **Docs.** :func:`process_docs` writes each row's embedded videos and start/end images once
-  into a cache folder named by the dataset's content fingerprint (``$FAILBENCH_CACHE/harness/
-  <fingerprint>/``, every file written atomically under a name holding its content hash), with
-  a record of what was written that later runs trust instead of reading the media again, and
-  replaces the byte columns by file paths. Docs then carry no media bytes, so ``--log_samples``
-  (lm-eval logs the whole doc) never writes video into the logs, and video-native models get
-  real files decord reads (an AV1 clip, or one of a width decord cannot return, as a lossless
-  H.264 copy). Only bytes the dataset holds become files: a path-only entry is an error.
+* **Docs.** :func:`process_docs` replaces each row's embedded videos and start/end images by
+  file paths, written once into a cache folder named by the dataset's content fingerprint. That
+  media step (the ``media.json`` record, the content-digest checks, the decord-readable copies)
+  is :mod:`failbench_hf.harness_media`; it is imported here because the YAMLs name the hook
+  here, and it imports nothing from this module (no cycle).
 * **Request.** The views, frame sampling (``failbench_hf.media``: 32 evenly spaced frames per
   video view), view headers and prompt come from :class:`failbench_hf.eval.solver.Solver` over
   the ``failbench`` task (``tasks/failbench.yaml``, or ``$FAILBENCH_HARNESS_TASK``), exactly
@@ -23,7 +21,9 @@ share one implementation of each rule:
   (``failbench_hf.eval.parsing``) and returns one record per doc (sample id, subset, label,
   prediction) under the keys :func:`slice_filter` found ``score`` gives over the docs asked;
   the aggregations call :func:`failbench_hf.scoring.score` on those records, so
-  every number equals ``failbench score`` on the same answers.
+  every number equals ``failbench score`` on the same answers. The scoring hooks stay here, not
+  in a module of their own: they read the task's parser, subsets and ``invalid`` policy through
+  :func:`solver`, so such a module would import this one while this one re-exports it (a cycle).
 """
 
 from __future__ import annotations
@@ -39,8 +39,11 @@ from typing import Any
 
 import PIL.Image
 
-# The media step (docs -> files) lives in harness_media; these names stay here because the task
-# YAMLs (`!function failbench_hf.harness.process_docs`), the tests and benchmarks name them here.
+# The media step lives in harness_media. The task YAMLs name its hook here
+# (`!function failbench_hf.harness.process_docs`), and tests and benchmarks/harness_media.py use
+# these names from this module; each is the very object of harness_media (`_PROCESSED.clear()`
+# empties the one memo), so a patch of harness_media's functions must go there (where they are
+# looked up), not here. HarnessError is defined there, below this module, and used by both.
 from .harness_media import (  # noqa: F401
     _CACHE_SUBDIR,
     _PROCESSED,

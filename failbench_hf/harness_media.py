@@ -1,7 +1,22 @@
 """The harness's media step: a dataset's embedded clips and frame images as files, written once.
 
-Moved verbatim from :mod:`failbench_hf.harness`, which re-exports the names the task YAMLs and
-tests use there.
+lmms-eval and lm-eval call :func:`process_docs` (named ``failbench_hf.harness.process_docs`` in
+the task YAMLs, which re-exports it) before anything else. It writes each row's embedded videos
+and start/end images once into a cache folder named by the dataset's content fingerprint
+(``$FAILBENCH_CACHE/harness/<fingerprint>/``, every file written atomically under a name holding
+its content hash), with a record (``media.json``, :class:`_MediaRecord`) of what was written
+that later runs trust instead of reading the media again, and replaces the byte columns by file
+paths. Why files: docs then carry no media bytes, so ``--log_samples`` (lm-eval logs the whole
+doc) never writes video into the logs, and video-native models get real files decord reads.
+Only bytes the dataset holds become files: a path-only entry is an error naming the sample.
+
+decord cannot read every clip ``failbench eval`` reads: an AV1 clip, or one of a width decord
+cannot return (:func:`decord_scale`), is handed over as a lossless H.264 copy with the same
+frames and timestamps (:func:`_readable_copy`).
+
+This is its own module because it is a concern of its own (files, digests, codecs) that the
+request and scoring hooks in :mod:`failbench_hf.harness` never touch; it imports nothing from
+there, so :class:`HarnessError`, which both raise, is defined here.
 """
 
 from __future__ import annotations
@@ -21,14 +36,13 @@ import PIL.Image
 from . import media
 from .atomic import write_bytes_atomic, write_json_atomic
 
+#: The folder under the cache root that holds the harness's files: the media folders here and the
+#: Solver's decoded clips (``harness._solver``).
 _CACHE_SUBDIR = "harness"
 
 
 class HarnessError(ValueError):
     """A doc or a task option the harness hooks cannot use; the message names which."""
-
-
-# --- docs: media bytes -> files, once ------------------------------------------------------------
 
 
 #: The record of what :func:`process_docs` wrote into a media folder (see :class:`_MediaRecord`).
