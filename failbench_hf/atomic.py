@@ -15,6 +15,7 @@ import errno
 import json
 import os
 import shutil
+import stat
 import sys
 import tempfile
 import uuid
@@ -50,6 +51,84 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
     """Indented, key-sorted JSON written atomically (non-JSON values become strings)."""
     text = json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False, default=str) + "\n"
     return write_text_atomic(path, text)
+
+
+class NotOwnFile(OSError):
+    """A file a command would write in place (append, truncate, lock) is not a plain file of
+    its own folder: a symbolic link, a hard link shared with another file, a FIFO. The message
+    names the file."""
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
+def open_own_file(path: str | Path, flags: int, mode: int = 0o644) -> int:
+    """``os.open`` for a file written in place inside a folder the package owns (a run's lock,
+    ``failures.jsonl``, ``predictions.jsonl``), never writing through to anything outside it.
+
+    A run folder may come from someone's archive: a ``predictions.jsonl`` linked into another
+    run, or a lock file linked to ``~/.bashrc``, must not be appended to or truncated. So the
+    file is opened with ``O_NOFOLLOW`` (a link is refused, not followed) and ``O_NONBLOCK``
+    (a FIFO cannot hang the open), then must be a regular file with no other hard link.
+    Raises :class:`NotOwnFile` naming the file; other OSErrors pass through.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC, mode)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP or (exc.errno == errno.ENXIO and _is_fifo(path)):
+            raise _not_own(path) from None
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+            raise _not_own(path, st)
+        os.set_blocking(fd, True)
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def _is_fifo(path: Path) -> bool:
+    try:
+        return stat.S_ISFIFO(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
+def _not_own(path: Path, st: os.stat_result | None = None) -> NotOwnFile:
+    if st is None:
+        st = os.lstat(path)
+    if stat.S_ISLNK(st.st_mode):
+        what = f"is a symbolic link (to {os.readlink(path)!r})"
+    elif stat.S_ISREG(st.st_mode):
+        what = f"has {st.st_nlink} hard links (it is shared with another file)"
+    elif stat.S_ISDIR(st.st_mode):
+        what = "is a folder, not a file"
+    elif stat.S_ISFIFO(st.st_mode):
+        what = "is a FIFO, not a file"
+    else:
+        what = "is not a regular file"
+    exc = NotOwnFile(
+        f"{path}: {what}; refusing to write through it (a folder's files must be its own:"
+        " remove it, or use a new folder)"
+    )
+    exc.filename = str(path)
+    return exc
+
+
+def refuse_not_own(path: str | Path) -> None:
+    """Raise :class:`NotOwnFile` if ``path`` exists and is not a plain file of its own (a link,
+    a shared hard link, a FIFO, a folder); nothing is opened. For checks made before a command
+    writes anything."""
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not stat.S_ISREG(st.st_mode) or st.st_nlink > 1:
+        raise _not_own(path, st)
 
 
 _RENAME_EXCHANGE = 2  # linux/fs.h

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..atomic import write_text_atomic
+from ..atomic import NotOwnFile, write_text_atomic
 from .dataset import in_shard
 from .join import JoinError, check_joined, join_path
 from .predictions import PREDICTIONS_FILE, PredictionRecord, first_seen, iter_numbered
@@ -88,7 +88,7 @@ def _lock_shard(held: contextlib.ExitStack, run: Path) -> None:
         return  # _read_config names the problem
     try:
         held.enter_context(RunLock(run))
-    except RunFolderBusy as exc:
+    except (RunFolderBusy, NotOwnFile) as exc:
         raise RunError(f"merge: {exc}") from None
     except OSError as exc:
         # A folder we cannot write to cannot be written by an eval either: read it unlocked.

@@ -27,6 +27,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from ..atomic import open_own_file
+
 PREDICTIONS_FILE = "predictions.jsonl"
 REQUIRED_FIELDS = ("sample_id", "subset", "label", "prediction")
 VALID_PREDICTIONS = (-1, 0, 1)
@@ -248,7 +250,10 @@ class PredictionStore:
 
     Opening repairs a torn last line (it is cut off: that sample had not finished). ``append``
     writes one line, flushes and fsyncs before returning, so a record the caller saw written
-    survives SIGKILL and power loss alike.
+    survives SIGKILL and power loss alike. The file is opened without following a link
+    (:func:`failbench_hf.atomic.open_own_file`): a ``predictions.jsonl`` linked into another
+    run is refused, never appended to. ``append`` checks the record by :func:`line_problems`
+    first, so the file never holds a line its own readers refuse.
     """
 
     def __init__(self, path: str | Path, *, fsync: bool = True):
@@ -261,16 +266,16 @@ class PredictionStore:
         )
         # Unbuffered: a write that failed (a full disk) must not linger in a buffer and land
         # later, on close, after the line was taken back.
-        self._fh = self.path.open("ab", buffering=0)
+        fd = open_own_file(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
+        self._fh = os.fdopen(fd, "ab", buffering=0)
 
     def _repair_tail(self) -> None:
-        if not self.path.exists():
+        if not self.path.exists() and not self.path.is_symlink():
             return
-        data = self.path.read_bytes()
-        if data and not data.endswith(b"\n"):
-            cut = data.rfind(b"\n") + 1
-            with self.path.open("r+b") as fh:
-                fh.truncate(cut)
+        with os.fdopen(open_own_file(self.path, os.O_RDWR), "r+b") as fh:
+            data = fh.read()
+            if data and not data.endswith(b"\n"):
+                fh.truncate(data.rfind(b"\n") + 1)
                 fh.flush()
                 os.fsync(fh.fileno())
 
@@ -282,9 +287,15 @@ class PredictionStore:
     def append(self, record: PredictionRecord) -> None:
         if record.sample_id in self._done:
             raise ValueError(f"{self.path}: sample {record.sample_id!r} is already recorded")
+        line = record.to_json()
+        problems = line_problems(json.loads(line), f"{self.path} (a new line)", record=True)
+        if problems:
+            # A bug upstream (a backend's usage not checked): refused before it is written,
+            # rather than written and then refused by every reader and every resume.
+            raise PredictionsFormatError(problems[0])
         start = self._fh.tell()
         try:
-            data = memoryview(record.to_json().encode("utf-8") + b"\n")
+            data = memoryview(line.encode("utf-8") + b"\n")
             while data:
                 data = data[self._fh.write(data) :]
             if self._fsync:

@@ -26,19 +26,20 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, Any, Protocol
 
 from .. import __version__
-from ..atomic import write_json_atomic, write_text_atomic
+from ..atomic import NotOwnFile, open_own_file, refuse_not_own, write_json_atomic, write_text_atomic
 from ..scoring import score
 from ..subsets import SUBSETS
 from ..tables import format_results_table, subset_counts
 from .dataset import DatasetHandle, RunError
 from .predictions import PREDICTIONS_FILE, PredictionRecord, first_seen, iter_numbered
-from .runlock import RunFolderBusy, RunLock
+from .runlock import LOCK_FILE, RunFolderBusy, RunLock
 from .secrets import drop_secrets, redact
 from .tasks import DetectorConfig, TaskConfig
 
@@ -266,7 +267,11 @@ def check_or_write_config(out: Path, config: dict[str, Any]) -> None:
 
 
 def check_records(
-    out: Path, data: DatasetHandle, allowed: Sequence[int], what: str
+    out: Path,
+    data: DatasetHandle,
+    allowed: Sequence[int],
+    what: str,
+    parser: Callable[[str, str | None], Any] | None = None,
 ) -> frozenset[str]:
     """Check every record already in ``out``'s predictions against the dataset, before any
     request; returns the finished sample ids.
@@ -275,7 +280,10 @@ def check_records(
     the task's subsets and views and the shard, before ``--limit``), whose subset or label is
     not the dataset's, or that repeats a sample, is an error naming its line: resuming would
     score it (a flipped label read 1.000, an extra record made 56 of 55) after paying for every
-    pending request.
+    pending request. With the task's ``parser`` (the solver's: what made each prediction from
+    its answer), a record whose ``prediction`` does not follow from its ``raw_output`` (and
+    whether it had a reasoning trace) is named as edited too: predictions flipped to the labels
+    with the answers left as they were would otherwise score 1.000.
     """
     path = out / PREDICTIONS_FILE
     if not path.is_file() or path.stat().st_size == 0:
@@ -303,6 +311,13 @@ def check_records(
             )
         if rec.label != data.labels[row]:
             problems.append(f"{where} has label {rec.label}; the dataset says {data.labels[row]}")
+        if parser is not None:
+            parsed = parser(rec.raw_output, rec.reasoning).prediction
+            if parsed != rec.prediction:
+                problems.append(
+                    f"{where} has prediction {rec.prediction}, but its raw_output"
+                    f" {rec.raw_output[:60]!r} reads as {parsed} by the task's parser"
+                )
     if problems:
         shown = "\n  ".join(problems[:10])
         more = f"\n  ... and {len(problems) - 10} more" if len(problems) > 10 else ""
@@ -329,10 +344,27 @@ def record_backend(out: Path, backend: Describes) -> None:
 # --- the folder, its lock and its failure log --------------------------------------------------
 
 
+#: The files of a run folder that eval, merge and ensemble write: none may be a link or a FIFO
+#: (a folder unpacked from someone's archive must not reach outside itself).
+WRITTEN_FILES = (LOCK_FILE, CONFIG_FILE, PREDICTIONS_FILE, FAILURES_FILE, RESULTS_FILE, TABLE_FILE)
+
+
+def refuse_foreign_files(out: Path) -> None:
+    """A RunError naming the first of ``out``'s :data:`WRITTEN_FILES` that is a symbolic link,
+    a hard link shared with another file, a FIFO or a folder; checked before anything is
+    written. (Each in-place open also refuses links itself: :func:`..atomic.open_own_file`.)"""
+    for name in WRITTEN_FILES:
+        try:
+            refuse_not_own(out / name)
+        except NotOwnFile as exc:
+            raise RunError(str(exc)) from None
+
+
 class RunFolder:
     """The run folder for one invocation: created if need be, locked (:mod:`.runlock`), and,
     if the run is refused before it starts writing, left as it was found: the lock file and a
-    folder this invocation created are removed again (a refused run leaves nothing behind)."""
+    folder this invocation created are removed again (a refused run leaves nothing behind).
+    A folder whose run files are links (:func:`refuse_foreign_files`) is refused."""
 
     def __init__(self, out: Path) -> None:
         self.out = out
@@ -347,8 +379,10 @@ class RunFolder:
         self.out.mkdir(parents=True, exist_ok=True)
         self._created = missing  # deepest first
         try:
+            refuse_foreign_files(self.out)
             self._lock = RunLock(self.out).acquire()
-        except RunFolderBusy as exc:
+        except (RunFolderBusy, NotOwnFile) as exc:
+            self._undo()
             raise RunError(str(exc)) from None
         except BaseException:
             self._undo()
@@ -382,7 +416,8 @@ class FailureLog:
         self._fh: IO[str] | None = None
 
     def __enter__(self) -> FailureLog:
-        self._fh = self.path.open("w", encoding="utf-8")
+        fd = open_own_file(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+        self._fh = os.fdopen(fd, "w", encoding="utf-8")
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -9,7 +9,9 @@ or writes anything there; a second process is told which process holds it and st
 however it exits: a SIGKILLed run leaves the file behind but never a stale lock. The file holds
 the holder's pid, host and start time, for the message only; it is unlinked on release (while
 still locked), and a process that locked a file that was unlinked under it retries on the new
-one, so the unlink cannot let two writers in.
+one, so the unlink cannot let two writers in. The file is opened without following a link
+(:func:`failbench_hf.atomic.open_own_file`): a lock file in an unpacked archive that links to
+another file is refused, never truncated.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ import os
 import socket
 import time
 from pathlib import Path
+
+from ..atomic import open_own_file
 
 LOCK_FILE = ".failbench-eval.lock"
 
@@ -37,9 +41,10 @@ class RunLock:
         self._fd: int | None = None
 
     def acquire(self) -> RunLock:
-        """Take the lock, or raise :class:`RunFolderBusy` naming the holder."""
+        """Take the lock, or raise :class:`RunFolderBusy` naming the holder
+        (:class:`failbench_hf.atomic.NotOwnFile` if the lock file is a link)."""
         while True:
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            fd = open_own_file(self.path, os.O_RDWR | os.O_CREAT, 0o644)
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
@@ -57,7 +62,7 @@ class RunLock:
             # and our lock, we hold a lock on a file nobody else will ever open. Start over.
             mine = os.fstat(fd)
             try:
-                current = os.stat(self.path)
+                current = os.lstat(self.path)
             except FileNotFoundError:
                 current = None
             if current is None or (current.st_ino, current.st_dev) != (mine.st_ino, mine.st_dev):

@@ -274,7 +274,7 @@ def _execute(plan: RunPlan) -> RunSummary:
         with RunFolder(out) as folder:
             # -- checks: nothing is written until they all pass ---------------------------
             new_config = check_config(out, plan.config)
-            done = check_records(out, plan.data, plan.allowed, plan.what)
+            done = check_records(out, plan.data, plan.allowed, plan.what, plan.solver.parser)
             pending = [i for i in plan.selected if plan.data.sample_ids[i] not in done]
             summary.n_done_before = len(plan.selected) - len(pending)
             if pending:

@@ -41,6 +41,8 @@ CREDENTIAL_WORDS = (
     r"private[_\-]?key",
     "signature",
     "sig",
+    "auth",
+    "pass",
 )
 _WORDS = "|".join(CREDENTIAL_WORDS)
 # A mapping key (any prefix); a URL query name (a prefix of the characters a query name holds,
@@ -51,6 +53,13 @@ _QUERY_SECRET_NAME = re.compile(rf"(?:[\w.\-]*[_\-.])?(?:{_WORDS})", re.IGNORECA
 _URL_QUERY_SECRET = re.compile(rf"([?&]{_QUERY_SECRET_NAME.pattern}=)[^&#\s]+", re.IGNORECASE)
 _SECRET_ENV = re.compile(rf"(?:{_WORDS})(?:_|$)", re.IGNORECASE)
 _URL_PASSWORD = re.compile(r"(://[^/@:\s]+):[^/@\s]+@")
+# The query of a URL in a text (up to a space, a quote, a bracket or the fragment).
+_URL_QUERY = re.compile(r"([a-zA-Z][a-zA-Z0-9+.\-]*://[^\s?#'\"<>]*\?)([^\s#'\"<>]*)")
+
+#: Query parameters known to carry no credential (Azure OpenAI's ``api-version``, Gemini's
+#: ``alt=sse``); every other query value of a URL is masked wherever the URL is written or
+#: printed: servers take keys under any name (``?auth=``, ``?pass=``, Azure Functions' ``?code=``).
+HARMLESS_QUERY_NAMES = frozenset({"api-version", "api_version", "version", "alt", "format"})
 
 #: What a redacted secret becomes in run files and messages.
 MARKER = "***"
@@ -62,8 +71,9 @@ def is_secret_key(key: str) -> bool:
 
 
 def mask_url_credentials(text: str, marker: str = MARKER) -> str:
-    """``text`` with the password of every ``scheme://user:password@host`` and every
-    credential-like query parameter (``?key=...``, ``&access_token=...``) replaced by
+    """``text`` with the password of every ``scheme://user:password@host``, every query value
+    of a URL but the known-harmless ones (:data:`HARMLESS_QUERY_NAMES`), and every
+    credential-like query parameter outside a URL (``&access_token=...``) replaced by
     ``marker``.
 
     Applied to every message and record a run writes or prints (an error string may quote the
@@ -72,21 +82,43 @@ def mask_url_credentials(text: str, marker: str = MARKER) -> str:
     if "://" not in text and "=" not in text:
         return text
     text = _URL_PASSWORD.sub(lambda m: f"{m.group(1)}:{marker}@", text)
+    text = _URL_QUERY.sub(lambda m: m.group(1) + _mask_query(m.group(2), marker), text)
     return _URL_QUERY_SECRET.sub(lambda m: f"{m.group(1)}{marker}", text)
 
 
+def _mask_query(query: str, marker: str) -> str:
+    """A URL's query with every value but the harmless ones' replaced by ``marker``."""
+    out = []
+    for part in query.split("&"):
+        name, eq, value = part.partition("=")
+        if eq and value and unquote(name).lower() not in HARMLESS_QUERY_NAMES:
+            part = f"{name}={marker}"
+        out.append(part)
+    return "&".join(out)
+
+
 def url_credentials(url: str | None) -> list[str]:
-    """The secret values a URL carries (password, credential-like query values), raw and
-    percent-decoded, so they can be redacted wherever a library quotes them."""
-    if not url:
+    """The secret values a URL carries (password, query values but the harmless ones), raw and
+    percent-decoded, so they can be redacted wherever a library quotes them. A text that is
+    no URL (an unclosed ``[::1``) has none; the backend that is given it names the problem.
+
+    Values of credential-named parameters (``?key=``) count at any length; others from 6
+    characters (``?stream=true`` must not blank every "true" out of a message; the URL itself
+    is masked wherever it is quoted, :func:`mask_url_credentials`).
+    """
+    if not url or "://" not in str(url):
         return []
-    parts = urlsplit(str(url))
-    found = [parts.password] if parts.password else []
-    found += [
-        v
-        for k, v in parse_qsl(parts.query, keep_blank_values=False)
-        if _QUERY_SECRET_NAME.fullmatch(k)
-    ]
+    try:
+        parts = urlsplit(str(url))
+        password = parts.password
+    except ValueError:
+        return []
+    found = [password] if password else []
+    for k, v in parse_qsl(parts.query, keep_blank_values=False):
+        if _QUERY_SECRET_NAME.fullmatch(k) or (
+            k.lower() not in HARMLESS_QUERY_NAMES and len(v) >= 6
+        ):
+            found.append(v)
     return sorted({x for v in found for x in (v, unquote(v)) if x}, key=len, reverse=True)
 
 

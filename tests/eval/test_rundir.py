@@ -22,7 +22,13 @@ from failbench_hf.eval.predictions import (
 )
 from failbench_hf.eval.rundir import CONFIG_FILE, RunError, read_run_config
 from failbench_hf.eval.runner import RunOptions, run_eval
-from failbench_hf.eval.secrets import drop_secrets, is_secret_key, mask_url_credentials, redact
+from failbench_hf.eval.secrets import (
+    drop_secrets,
+    is_secret_key,
+    mask_url_credentials,
+    redact,
+    secret_values,
+)
 
 
 def _run(dataset, out):
@@ -96,11 +102,27 @@ def test_one_list_of_credential_names_for_keys_and_urls():
     # URL quoted in an error message has masked.
     for name in ("api_key", "hf_token", "passwd", "authorization", "x-signature"):
         assert is_secret_key(name)
-        assert (
-            mask_url_credentials(f"https://h/p?{name}=s3cr3t&n=1") == f"https://h/p?{name}=***&n=1"
-        )
+        assert mask_url_credentials(f"?{name}=s3cr3t&n=1") == f"?{name}=***&n=1"
     assert not is_secret_key("max_new_tokens")
     assert drop_secrets({"model": "m", "passwd": "x"}) == {"model": "m"}
+
+
+@pytest.mark.parametrize("name", ["auth", "pass", "code", "sv", "X-Custom"])
+def test_every_query_value_of_a_url_is_masked_but_the_harmless_ones(name):
+    # Issue 17 item 11: servers take keys under any name (Azure Functions' ?code=).
+    url = f"https://fn.example.net/api?api-version=2024-10-01&{name}=S3CR3T-VAL&alt=sse"
+    masked = f"https://fn.example.net/api?api-version=2024-10-01&{name}=***&alt=sse"
+    assert mask_url_credentials(f"POST {url} failed") == f"POST {masked} failed"
+    assert drop_secrets({"base_url": url}) == {"base_url": masked}
+    assert "S3CR3T-VAL" in secret_values({"base_url": url})
+    assert redact(f"sent S3CR3T-VAL to {url}", secret_values({"base_url": url})) == (
+        f"sent *** to {masked}"
+    )
+
+
+def test_a_url_that_does_not_parse_has_no_credentials_and_no_traceback():
+    assert secret_values({"base_url": "http://[::1"}) == []
+    assert mask_url_credentials("http://[::1?code=abc") == "http://[::1?code=***"
 
 
 def test_one_redaction_with_each_callers_marker():

@@ -39,14 +39,15 @@ def all_bytes(folder: Path) -> bytes:
 
 
 @pytest.mark.timeout(120)
+@pytest.mark.parametrize("query", ["key", "code", "auth", "pass"])  # issue 17 item 11
 def test_url_and_extra_body_credentials_never_reach_files_or_terminal(
-    tiny_dataset, tmp_path, monkeypatch, capsys
+    tiny_dataset, tmp_path, monkeypatch, capsys, query
 ):
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     out = tmp_path / "run"
     # Every other request gets a "not found" page that quotes the URL it was sent to.
     with serving("openai", faults={"?": ["404echo", "", "404echo", "", "404echo"]}) as server:
-        base = f"{server.base_url}?key={QUERY_SECRET}"
+        base = f"{server.base_url}?{query}={QUERY_SECRET}"
         extra = json.dumps({"api_key": EXTRA_SECRET, "chat_template_kwargs": {"x": 1}})
         code = main(
             ["eval", "--task", "failbench", "--detector", "openai-generic", "--dataset",
@@ -58,7 +59,8 @@ def test_url_and_extra_body_credentials_never_reach_files_or_terminal(
     assert code == 1  # some samples failed (the 404s) and are pending
     assert any(EXTRA_SECRET in json.dumps(b) for b in sent)  # it was really used
     failures = (out / "failures.jsonl").read_text()
-    assert "404" in failures and "key=***" in failures
+    assert "404" in failures
+    assert f"{query}=***" in failures or f"{query}=[REDACTED]" in failures
     for secret in (QUERY_SECRET, EXTRA_SECRET):
         assert secret.encode() not in all_bytes(out), secret
         assert secret not in printed.out + printed.err, secret
