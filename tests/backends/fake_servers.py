@@ -8,7 +8,7 @@ attempts get: a normal answer, or a fault (``429`` with Retry-After, ``503``, a 
 connection, a stall longer than the client's time out, a 200 without an answer (no choices or
 candidates; for OpenAI also a choice without its message), a 200 whose JSON is cut off, a 401
 that echoes the key the client sent, a 400, a 404 that quotes the path asked for, a 200 whose
-answer text is not a string). Everything the server saw is recorded (arrival and
+answer text is not a string, a 200 whose usage block is given: ``usage:<JSON>``). Everything the server saw is recorded (arrival and
 departure times, attempt numbers, concurrent requests in flight, image parts) so tests can check
 the client side behaved: one answer per request, retries counted, Retry-After waited out,
 concurrency bounded.
@@ -237,6 +237,13 @@ class ScriptedServer:
                 answer["choices"][0]["message"]["content"] = [{"weird": 1}]
             else:
                 answer["candidates"][0]["content"]["parts"] = [{"text": ["not", "a", "string"]}]
+            self._send(h, 200, answer)
+        elif fault.startswith("usage:"):
+            # A 200 whose usage block is what the script says (a server that miscounts).
+            answer = self._answer(arrival)
+            answer["usage" if self.protocol == "openai" else "usageMetadata"] = json.loads(
+                fault[len("usage:") :]
+            )
             self._send(h, 200, answer)
         elif fault == "401":
             # Like real APIs, echo (part of) what was sent: the backend must redact it.

@@ -82,3 +82,57 @@ def test_a_reply_whose_text_is_not_a_string_fails_that_sample_only(name, keys):
     assert isinstance(bad, RequestFailure) and bad.attempts == 2
     assert "malformed response" in bad.error
     assert isinstance(good, ModelResponse) and good.text == "ANSWER good"
+
+
+# --- what a server says it used (issue 17 item 5) ---------------------------------------------
+
+_HOSTILE_COUNTS = ["lots", 1e308, -3, True, 12.5, [1], {"n": 1}, "12", 10**15, None, 7, 12.0]
+_USAGE_KEYS = {
+    "openai": ("prompt_tokens", "completion_tokens"),
+    "gemini": ("promptTokenCount", "candidatesTokenCount", "thoughtsTokenCount"),
+}
+
+
+def _cases(name: str, seed: int, n: int) -> list[dict]:
+    import random
+
+    rng = random.Random(seed)
+    return [{k: rng.choice(_HOSTILE_COUNTS) for k in _USAGE_KEYS[name]} for _ in range(n)]
+
+
+@pytest.mark.parametrize("name", list(BACKENDS))
+def test_unusable_usage_is_dropped_said_once_and_never_written(name, keys, capsys, tmp_path):
+    """Seeded fuzz over usage blocks: every answer is kept; every token count it carries is a
+    whole number the records' own validator accepts, or null; the drop is said once.
+
+    google-genai validates the reply against its own schema before the backend sees it, so a
+    usage block it refuses is a failed request there (named, retried on the next run, never
+    written); what it lets through (``12.0``, ``-3``, ``10**15``) is checked like OpenAI's."""
+    from failbench_hf.eval.predictions import PredictionRecord, PredictionStore
+
+    cases = _cases(name, seed=17, n=24)
+    cases[0] = {k: "lots" for k in _USAGE_KEYS[name]}  # the issue's cases, always tried
+    cases[1] = {k: 1e308 for k in _USAGE_KEYS[name]}
+    faults = {f"u{i}": ["usage:" + __import__("json").dumps(c)] for i, c in enumerate(cases)}
+    with serving(name, faults=faults) as server:
+        with api_backend(name, server, BACKENDS[name], max_retries=0) as backend:
+            results = backend.generate([request(s) for s in faults])
+    held = 0
+    with PredictionStore(tmp_path / "predictions.jsonl") as store:
+        for sid, res in zip(faults, results, strict=True):
+            if name == "gemini" and isinstance(res, RequestFailure):
+                assert "usage_metadata" in res.error, res.error
+                held += 1
+                continue
+            assert isinstance(res, ModelResponse), (sid, res)
+            for count in (res.input_tokens, res.output_tokens):
+                assert count is None or (type(count) is int and 0 <= count <= 10**12)
+            store.append(
+                PredictionRecord(sid, "s", 1, 1, raw_output=res.text,
+                                 input_tokens=res.input_tokens, output_tokens=res.output_tokens)
+            )  # fmt: skip
+            held += 1
+    assert held == len(cases) == 24
+    err = capsys.readouterr().err
+    assert err.count("is not a token count") == 1, err
+    print(f"usage fuzz ({name}): {len(cases)} cases tried, {held} held")

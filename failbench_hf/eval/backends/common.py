@@ -26,6 +26,7 @@ import functools
 import io
 import json
 import logging
+import sys
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -378,3 +379,47 @@ def check_base_url(url: Any, backend: str) -> str | None:
     if port == 0:
         raise BackendError(f"{backend} backend: base_url {shown!r}: port 0 is not a server port")
     return text
+
+
+# --- what a server says it used ------------------------------------------------------------
+
+#: The largest token count believed: far above any context window, far below where a float
+#: stops holding whole numbers exactly.
+MAX_TOKEN_COUNT = 10**12
+
+
+def token_count(value: Any) -> int | None:
+    """A server's token count as a whole number ``0 <= n <= MAX_TOKEN_COUNT``, or None when it
+    is absent or cannot be used (``"lots"``, ``1e308``, ``-3``, ``true``, ``12.5``). A float
+    that holds a whole number (``12.0``) is that number."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    if isinstance(value, float):
+        if not value.is_integer():  # NaN and the infinities are not integers either
+            return None
+        value = int(value)
+    return value if 0 <= value <= MAX_TOKEN_COUNT else None
+
+
+class UsageCheck:
+    """Checks the token counts one backend's server returns, before they reach a record: a
+    count that cannot be used is dropped (the record says null, the answer is kept) and said
+    once per backend on stderr, not once per sample. The records' readers refuse anything but
+    a whole number, so a written ``"lots"`` would make the run refuse its own file."""
+
+    def __init__(self, backend: str) -> None:
+        self.backend = backend
+        self._said = False
+
+    def __call__(self, field: str, value: Any) -> int | None:
+        count = token_count(value)
+        if count is None and value is not None and not self._said:
+            self._said = True
+            shown = repr(value)[:40]
+            print(
+                f"warning: {self.backend} backend: the server's {field} {shown} is not a token"
+                f" count (a whole number from 0 to {MAX_TOKEN_COUNT}); unusable token counts are"
+                " recorded as null (said once)",
+                file=sys.stderr,
+            )
+        return count

@@ -35,6 +35,7 @@ from .common import (
     normalize_generation,
     reject_beams,
     request_error,
+    token_count,
 )
 from .openai_backend import public_url
 from .retry import ApiBackend, ErrorInfo, MalformedResponse, Reply, parse_retry_after
@@ -295,13 +296,20 @@ class GeminiBackend(ApiBackend):
         candidate = response.candidates[0]
         parts = (candidate.content.parts if candidate.content else None) or []
         usage = response.usage_metadata
-        output = None
-        if usage is not None and usage.candidates_token_count is not None:
-            output = usage.candidates_token_count + (usage.thoughts_token_count or 0)
+        output: Any = None
+        prompt: Any = None
+        if usage is not None:
+            prompt = usage.prompt_token_count
+            answer, thoughts = usage.candidates_token_count, usage.thoughts_token_count
+            # Added only when both are counts: a server's "lots" is passed on as it is, for
+            # the shared check (retry.UsageCheck) to drop and say, never a TypeError here.
+            output = answer
+            if token_count(answer) is not None and thoughts is not None:
+                output = answer + thoughts if token_count(thoughts) is not None else thoughts
         return Reply(
             text="".join(p.text for p in parts if not p.thought and p.text),
             reasoning="\n\n".join(p.text for p in parts if p.thought and p.text),
-            input_tokens=usage.prompt_token_count if usage is not None else None,
+            input_tokens=prompt,
             output_tokens=output,
         )
 

@@ -43,7 +43,15 @@ from datetime import UTC, datetime
 from typing import Any, TypeVar
 
 from .base import Backend, BackendError, ModelRequest, ModelResponse, ModelResult, RequestFailure
-from .common import as_float, as_int, as_positive, mask_url_credentials, redact, url_credentials
+from .common import (
+    UsageCheck,
+    as_float,
+    as_int,
+    as_positive,
+    mask_url_credentials,
+    redact,
+    url_credentials,
+)
 from .reasoning import merge_reasoning, split_reasoning
 
 log = logging.getLogger(__name__)
@@ -375,12 +383,15 @@ class ApiBackend(Backend):
             return outcome
         reply = self._read(outcome.value)
         answer, in_text = split_reasoning(reply.text)
+        # What the server says it used is checked before it is written (issue 17 item 5).
+        if getattr(self, "_usage", None) is None:
+            self._usage = UsageCheck(type(self).__name__)
         return ModelResponse(
             text=answer,
             reasoning=merge_reasoning(reply.reasoning, in_text),
             latency_s=outcome.latency_s,
-            input_tokens=reply.input_tokens,
-            output_tokens=reply.output_tokens,
+            input_tokens=self._usage("input token count", reply.input_tokens),
+            output_tokens=self._usage("output token count", reply.output_tokens),
             attempts=outcome.attempts,
         )
 
