@@ -111,6 +111,16 @@ def _settle(item: Any, fut: Future) -> tuple[Any, Any | None, BaseException | No
         return item, None, exc
 
 
+def _fill(fut: Future, generate: Callable[[list[Any]], list[Any]], requests: list[Any]) -> None:
+    """Run ``generate`` on a pool thread and put its outcome into ``fut`` (see ``submit``)."""
+    if not fut.set_running_or_notify_cancel():
+        return  # cancelled by drive's handler before any thread took it
+    try:
+        fut.set_result(generate(requests))
+    except BaseException as exc:
+        fut.set_exception(exc)
+
+
 def drive(
     items: Iterable[Any],
     prepare: Callable[[Any], PreparedSample],
@@ -133,11 +143,23 @@ def drive(
     with ThreadPoolExecutor(concurrency, thread_name_prefix="generate") as pool:
         inflight: deque[tuple[list[PreparedSample], Future]] = deque()
 
+        def handle_oldest() -> None:
+            # The batch leaves the in-flight list only once its answers are in hand: Ctrl-C
+            # while waiting for them must leave it there for the handler below.
+            done, fut = inflight[0]
+            results = fut.result()
+            inflight.popleft()
+            handle(done, results)
+
         def submit(batch: list[PreparedSample]) -> None:
-            inflight.append((batch, pool.submit(generate, [p.request for p in batch])))
+            # The batch is listed before it is handed to the pool, with a future of our own
+            # that the pool's thread fills: Ctrl-C landing inside ``pool.submit`` (it starts
+            # threads) must not lose a batch that is already on its way to the model.
+            fut: Future = Future()
+            inflight.append((batch, fut))
+            pool.submit(_fill, fut, generate, [p.request for p in batch])
             while len(inflight) >= concurrency:
-                done, fut = inflight.popleft()
-                handle(done, fut.result())
+                handle_oldest()
 
         try:
             batch: list[PreparedSample] = []
@@ -163,11 +185,12 @@ def drive(
             if batch:
                 submit(batch)
             while inflight:
-                done, fut = inflight.popleft()
-                handle(done, fut.result())
+                handle_oldest()
         except BaseException:
             while inflight:
                 done, fut = inflight.popleft()
+                if fut.cancel():
+                    continue  # no thread had started it: nothing was sent, nothing paid
                 # Best effort: the first error is the one reported.
                 with contextlib.suppress(Exception):
                     handle(done, fut.result())
