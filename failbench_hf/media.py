@@ -834,21 +834,58 @@ def materialize_video(
     return write_bytes_atomic(target, data)
 
 
+def held_media_bytes(entry: object, *, name: str) -> bytes:
+    """The bytes a dataset's media entry holds: the one rule of what a row's media is.
+
+    Only bytes the dataset holds are media. An entry that holds a ``path`` and no bytes (or is a
+    bare path) points at a file of whatever machine reads it (``/etc/passwd``, a FIFO that
+    hangs the reader, a clip outside the dataset): it is a MediaError naming ``name`` (the
+    sample and view), and nothing is opened. FailBench builds embed every clip and image
+    (``builder`` refuses path-only media), so only a foreign or edited dataset has them. For
+    eval, browse and (to call it) the harness.
+    """
+    if _is_bytes(entry):
+        data = bytes(entry)  # type: ignore[arg-type]
+    elif isinstance(entry, Mapping):
+        data = entry.get("bytes")
+        path = entry.get("path")
+        if not data and path:
+            raise MediaError(
+                f"{name}: the media entry points at {str(path)[:120]!r} instead of holding its"
+                " bytes; only bytes the dataset holds are read (rebuild the dataset with its"
+                " media embedded)"
+            )
+        if not data:
+            raise MediaError(f"{name}: the media entry holds neither bytes nor a path")
+        if not _is_bytes(data):
+            raise MediaError(f"{name}: the media entry's bytes are a {type(data).__name__}")
+    elif isinstance(entry, str | Path):
+        raise MediaError(
+            f"{name}: the media entry is a path ({str(entry)[:120]!r}), not bytes the dataset"
+            " holds; only bytes the dataset holds are read"
+        )
+    else:
+        raise MediaError(
+            f"{name}: expected {{'bytes', 'path'}} (load with Video(decode=False)) or bytes;"
+            f" got {type(entry).__name__}"
+        )
+    if not data:
+        raise MediaError(f"{name}: the media entry holds no bytes")
+    return data  # type: ignore[return-value]
+
+
 def video_source(entry: object, *, name: str | None = None) -> VideoSource:
     """What :func:`sample_frames` can read from one ``videos`` entry of a row.
 
-    ``Video(decode=False)`` gives ``{"bytes", "path"}``: bytes win when present (an embedded
-    parquet video), else the path. Plain bytes, str and Path pass through.
+    ``Video(decode=False)`` gives ``{"bytes", "path"}``: its bytes, by the rule of
+    :func:`held_media_bytes` (an entry with a path and no bytes is an error, never opened).
+    Plain bytes, str and Path (the package's own files, not a row's entries) pass through.
     """
     label = name or "video"
     if _is_bytes(entry) or isinstance(entry, str | Path):
         return entry  # type: ignore[return-value]
     if isinstance(entry, Mapping):
-        if entry.get("bytes"):
-            return entry["bytes"]
-        if entry.get("path"):
-            return entry["path"]
-        raise MediaError(f"{label}: the video entry holds neither bytes nor a path")
+        return held_media_bytes(entry, name=label)
     raise MediaError(
         f"{label}: expected {{'bytes', 'path'}} (load with Video(decode=False)), "
         f"bytes or a path; got {type(entry).__name__}"
@@ -856,10 +893,9 @@ def video_source(entry: object, *, name: str | None = None) -> VideoSource:
 
 
 def video_path(entry: object, cache_dir: str | Path, key: str) -> Path:
-    """A real file for one ``videos`` entry: its own path when that file exists, else the
-    embedded bytes written once by :func:`materialize_video`."""
-    if isinstance(entry, Mapping) and not entry.get("bytes") and entry.get("path"):
-        entry = entry["path"]
+    """A real file for one ``videos`` entry: its embedded bytes written once by
+    :func:`materialize_video` (an entry with a path and no bytes is an error:
+    :func:`held_media_bytes`); a str or Path (the package's own file) when that file exists."""
     if isinstance(entry, str | Path):
         path = Path(entry)
         if path.is_file():

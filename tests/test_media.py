@@ -483,16 +483,41 @@ def test_materialize_video_concurrent_writers(tmp_path):
 def test_video_source_and_path(tmp_path):
     data = pattern_clip(4)
     assert video_source({"bytes": data, "path": "x.mp4"}) is data
-    assert video_source({"bytes": None, "path": "x.mp4"}) == "x.mp4"
     with pytest.raises(MediaError, match="Video\\(decode=False\\)"):
         video_source(object(), name="s/1 view front")
     on_disk = tmp_path / "own.mp4"
     on_disk.write_bytes(data)
-    assert video_path({"bytes": None, "path": str(on_disk)}, tmp_path / "c", "k") == on_disk
+    assert video_path(on_disk, tmp_path / "c", "k") == on_disk  # the package's own file
     made = video_path({"bytes": data, "path": "gone.mp4"}, tmp_path / "c", "k")
     assert made.parent == tmp_path / "c" and made.read_bytes() == data
     with pytest.raises(MediaError, match="does not exist"):
-        video_path({"bytes": None, "path": str(tmp_path / "gone.mp4")}, tmp_path / "c", "k")
+        video_path(tmp_path / "gone.mp4", tmp_path / "c", "k")
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("target", ["fifo", "/etc/passwd", "clip"])
+def test_a_path_only_entry_is_refused_naming_the_sample_and_never_opened(tmp_path, target):
+    # Issue 17 item 7: only bytes the dataset holds are media. A FIFO used to hang the reader.
+    from failbench_hf.media import held_media_bytes
+
+    if target == "fifo":
+        path = tmp_path / "fifo.mp4"
+        os.mkfifo(path)
+    elif target == "clip":
+        path = tmp_path / "outside.mp4"
+        path.write_bytes(pattern_clip(4))
+    else:
+        path = Path(target)
+    entry = {"bytes": None, "path": str(path)}
+    name = "sample 's/1', view 'front'"
+    for call in (
+        lambda: held_media_bytes(entry, name=name),
+        lambda: video_source(entry, name=name),
+        lambda: video_path(entry, tmp_path / "c", name),
+        lambda: held_media_bytes(str(path), name=name),
+    ):
+        with pytest.raises(MediaError, match=r"sample 's/1', view 'front': the media entry"):
+            call()
 
 
 # --- views and budgets --------------------------------------------------------------------------

@@ -232,17 +232,35 @@ def open_dataset(spec: str, task: TaskConfig) -> DatasetHandle:
             f"dataset {spec!r} ({location}): sample_id not unique: {repeated[:5]}"
             + (f" and {len(repeated) - 5} more" if len(repeated) > 5 else "")
         )
+    fingerprint = content_fingerprint(ds)
     return DatasetHandle(
         spec=spec,
         location=location,
-        dataset=ds,
+        dataset=frames_undecoded(ds),
         sample_ids=list(index["sample_id"]),
         subsets=list(index["subset"]),
         labels=[int(x) for x in index["label"]],
         views=list(index["views"]),
-        fingerprint=content_fingerprint(ds),
+        fingerprint=fingerprint,
         revision=commit,
     )
+
+
+def frames_undecoded(ds: Any) -> Any:
+    """``ds`` with its ``frames`` images given as the ``{"bytes", "path"}`` the dataset holds,
+    not decoded by ``datasets``: it would open a path-only entry itself (a FIFO hangs eval and
+    browse, ``/etc/passwd`` is read). The readers decode the bytes by the one rule of what a
+    row's media is (:func:`failbench_hf.media.held_media_bytes`). Only the feature's decode
+    flag changes; the Arrow data is the same."""
+    import datasets
+
+    feature = ds.features.get("frames")
+    inner = getattr(feature, "feature", None)
+    if isinstance(inner, dict) and isinstance(inner.get("image"), datasets.Image):
+        if inner["image"].decode:
+            cast = {**inner, "image": datasets.Image(decode=False)}
+            ds = ds.cast_column("frames", type(feature)(cast))
+    return ds
 
 
 # The scheme tag of a dataset fingerprint: content (ids, labels, text, media digests) hashed.

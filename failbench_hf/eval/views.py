@@ -27,6 +27,7 @@ from ..media import (
     SampledVideo,
     VideoSource,
     _output_size,  # the one rule for fitting a frame under max_side, decoded or not
+    held_media_bytes,
     load_image,
     sample_video,
     video_source,
@@ -205,10 +206,16 @@ def start_end_images(
     missing = [p for p in ("start", "end") if p not in found]
     if missing:
         raise MediaError(f"{label}: no {' or '.join(missing)} frame in 'frames'")
-    return (
-        load_image(found["start"], name=f"{label}, start frame"),
-        load_image(found["end"], name=f"{label}, end frame"),
-    )
+    return (_frame_image(found["start"], f"{label}, start frame"),
+            _frame_image(found["end"], f"{label}, end frame"))  # fmt: skip
+
+
+def _frame_image(entry: object, name: str) -> PIL.Image.Image:
+    """One ``frames`` image of a row: a decoded image as it is, else the bytes the dataset holds
+    (:func:`failbench_hf.media.held_media_bytes`: a path-only entry is never opened)."""
+    if isinstance(entry, PIL.Image.Image):
+        return load_image(entry, name=name)
+    return load_image(held_media_bytes(entry, name=name), name=name)
 
 
 def _fit_image(image: PIL.Image.Image, max_side: int) -> PIL.Image.Image:
