@@ -307,3 +307,32 @@ def test_the_page_sorts_in_a_real_browser_without_console_errors(subs, tmp_path)
     assert micro == sorted(micro)  # the page re-ordered its rows: the file is in macro order
     written = json.loads((out / "leaderboard.json").read_text())["rows"]
     assert [r["micro_ba"] for r in written] != micro
+
+
+_HOSTILE_PREDICTIONS = ["0.0", "1.0", "-1.0", "true", "false", '"1"', "null", "[1]", "1e308",
+                        "NaN", "Infinity", "2", '{"v": 1}', "-0.0"]  # fmt: skip
+
+
+def test_seeded_hostile_prediction_values_are_named_by_validate(subs, tmp_path):
+    """Issue 17 item 4: one validator for a prediction line; a value that is not exactly the
+    integer -1, 0 or 1 (``0.0``, ``true``, ``"1"``) is named with its line, never scored."""
+    import random
+
+    rng = random.Random(1704)
+    base = (subs[0] / "subs" / "random" / "predictions.jsonl").read_text().splitlines()
+    tried = held = 0
+    for case in range(28):
+        value = _HOSTILE_PREDICTIONS[case % len(_HOSTILE_PREDICTIONS)]
+        line = rng.randrange(len(base))
+        folder = sub_copy(subs, tmp_path / str(case))
+        lines = list(base)
+        lines[line] = re.sub(r'"prediction": -?\d+', f'"prediction": {value}', lines[line])
+        assert lines[line] != base[line]
+        (folder / "predictions.jsonl").write_text("\n".join(lines) + "\n")
+        tried += 1
+        v = validate_submission(folder)
+        assert not v.ok, value
+        assert any(f"predictions.jsonl:{line + 1}:" in p for p in v.problems), (value, v.problems)
+        held += 1
+    print(f"submission prediction fuzz: {tried} cases tried, {held} held")
+    assert tried == held == 28
