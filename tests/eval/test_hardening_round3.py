@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-from pathlib import Path
 
 import pytest
 
@@ -20,22 +19,9 @@ from failbench_hf.eval.predictions import (
     PredictionsFormatError,
     PredictionStore,
 )
-from failbench_hf.eval.runner import RunError, RunOptions, run_eval
+from failbench_hf.eval.runner import RunError
 
-
-def run(ds, out, detector="always-failure", **kw):
-    kw.setdefault("progress", False)
-    kw.setdefault("print_table", False)
-    return run_eval(RunOptions(task="failbench", detector=detector, out=out, dataset=str(ds), **kw))
-
-
-def lines(out: Path) -> list[dict]:
-    return [json.loads(x) for x in (out / "predictions.jsonl").read_text().splitlines()]
-
-
-def rewrite(out: Path, records: list[dict]) -> None:
-    text = "".join(json.dumps(r, sort_keys=True) + "\n" for r in records)
-    (out / "predictions.jsonl").write_text(text)
+from .test_resume_checks import lines, rewrite, run
 
 
 @pytest.fixture
