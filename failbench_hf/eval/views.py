@@ -211,9 +211,10 @@ def start_end_images(
 
 
 def _frame_image(entry: object, name: str) -> PIL.Image.Image:
-    """One ``frames`` image of a row: a decoded image as it is, else the bytes the dataset holds
+    """One ``frames`` image of a row: a decoded image, or a str path (the harness's own cached
+    file), as it is; a dataset entry by the bytes it holds
     (:func:`failbench_hf.media.held_media_bytes`: a path-only entry is never opened)."""
-    if isinstance(entry, PIL.Image.Image):
+    if isinstance(entry, PIL.Image.Image | str):
         return load_image(entry, name=name)
     return load_image(held_media_bytes(entry, name=name), name=name)
 
