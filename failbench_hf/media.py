@@ -60,6 +60,7 @@ from .media_files import (  # noqa: F401
     _name,
     _riff_truncation,
     _safe_key,  # results/browse_media.py names files by media's rule
+    held_media_bytes,
     materialize_video,
     video_path,
     video_source,
