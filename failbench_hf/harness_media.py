@@ -245,7 +245,7 @@ def _cell_bytes(entry: Any, sid: str, what: str) -> bytes:
 
 def _image_suffix(data: bytes, sid: str, what: str) -> str:
     try:
-        with PIL.Image.open(io.BytesIO(data)) as im:
+        with media.open_image(io.BytesIO(data), f"sample {sid!r}: its {what}") as im:
             return "." + (im.format or "png").lower().replace("jpeg", "jpg")
     except (OSError, PIL.UnidentifiedImageError) as exc:
         raise media.MediaError(

@@ -602,8 +602,9 @@ def sample_frames(
 _IMAGE_OPEN_LOCK = threading.Lock()
 
 
-def _open_image(fp: object, label: str) -> PIL.Image.Image:
-    """``PIL.Image.open`` (the header only) with the decompression-bomb warning as an error.
+def open_image(fp: object, label: str) -> PIL.Image.Image:
+    """``PIL.Image.open`` (the header only) with the decompression-bomb warning as an error: the
+    one way the package opens an image, a source release's or a dataset's.
 
     ``warnings.catch_warnings`` changes the process's filters, so opens take a lock: concurrent
     prefetch workers never restore each other's filters. Decoding happens outside the lock.
@@ -648,7 +649,7 @@ def load_image(
         raise MediaError(f"{label}: the image entry holds neither bytes nor a path")
     where = f" ({path})" if path and not data else ""
     try:
-        img = _open_image(io.BytesIO(data) if data else path, f"{label}{where}")
+        img = open_image(io.BytesIO(data) if data else path, f"{label}{where}")
         check_decoded_size(f"{label}{where}", img.width, img.height, limit=max_bytes)
         img.load()
     except (OSError, ValueError, PIL.UnidentifiedImageError) as exc:

@@ -108,3 +108,29 @@ def test_ordinary_media_is_unchanged():
     frame_row = make_row("bdv2fail", "ok", 1)
     (view,) = media.row_inputs(frame_row)
     assert view.start.size == (32, 32) and np.asarray(view.end).dtype == np.uint8
+
+
+def test_a_bomb_image_in_a_source_release_is_refused_where_it_is_read(bomb_png):
+    """The builder's image check, REFLECT's frame chunks and the harness's media step open
+    images through media.open_image, so a decompression bomb in a release (or a dataset the
+    harness writes out) is an error naming where it came from, never decoded."""
+    from failbench_hf import harness_media
+    from failbench_hf.builder import rows
+    from failbench_hf.sources import reflect
+    from failbench_hf.sources.base import SourceFormatError
+
+    class Ref(rows.MediaRef):
+        suffix = ".png"
+
+        def read_bytes(self) -> bytes:
+            return bomb_png
+
+        def describe(self) -> str:
+            return "bdv2/records/t/0/0_img_viewpoint_0.png"
+
+    with pytest.raises(rows.MediaCheckError, match=r"0_img_viewpoint_0\.png.*refused before"):
+        rows._image_suffix(bomb_png, Ref(), "bdv2fail/x", "start", check=True)
+    with pytest.raises(SourceFormatError, match=r"videos/0/0/color/0\.0\.0\.0.*refused before"):
+        reflect._decode_chunk(bomb_png, None, "real_data/x/videos/0/0/color/0.0.0.0")
+    with pytest.raises(MediaError, match=r"sample 'x': its start frame.*refused before"):
+        harness_media._image_suffix(bomb_png, "x", "start frame")

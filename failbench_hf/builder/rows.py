@@ -26,9 +26,7 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
-from PIL import Image
-
-from ..media import MediaError, probe_video
+from ..media import MediaError, open_image, probe_video
 from ..schema import FRAME_POSITIONS
 from ..sources.base import Candidate, MediaRef, SourceFormatError
 from ..subsets import get
@@ -97,13 +95,13 @@ def _video_entry(ref: MediaRef, sample_id: str, view: str, check: bool) -> dict[
 def _image_suffix(data: bytes, ref: MediaRef, sample_id: str, where: str, check: bool) -> str:
     """The image's real format as a suffix; with ``check``, verify and decode it fully first."""
     try:
-        with Image.open(io.BytesIO(data)) as im:
+        with open_image(io.BytesIO(data), ref.describe()) as im:
             fmt = (im.format or "").lower()
             if check:
                 im.verify()  # structure and checksums (PNG CRCs)
         if check:
             # verify() does not decode pixels; a truncated JPEG only fails on load().
-            with Image.open(io.BytesIO(data)) as im:
+            with open_image(io.BytesIO(data), ref.describe()) as im:
                 im.load()
     except Exception as exc:  # PIL raises OSError, SyntaxError, ValueError... for bad files
         raise MediaCheckError(

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 
-from ..media import encode_video
+from ..media import encode_video, open_image
 from . import _values
 from .base import (
     Candidate,
@@ -250,10 +250,10 @@ def _decode_chunk(data: bytes, meta: Mapping[str, Any] | None, where: str) -> np
         if len(data) != h * w * c:
             raise SourceFormatError(where, f"raw chunk of {len(data)} bytes; expected {h * w * c}")
         return np.frombuffer(data, dtype=np.uint8).reshape(h, w, c)
-    from PIL import Image, UnidentifiedImageError
+    from PIL import UnidentifiedImageError
 
     try:
-        with Image.open(io.BytesIO(data)) as img:
+        with open_image(io.BytesIO(data), str(where)) as img:
             arr = np.asarray(img.convert("RGB"))
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise SourceFormatError(where, f"frame chunk is not a decodable image ({exc})") from exc
