@@ -32,10 +32,11 @@ Evidence:
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
+from ..sources.base import SourceFormatError
+from ..sources.lerobot_v3 import v3_clip
 from .inputs import ClipRef, Episode, JudgeInputError, parse_label
 
 
@@ -197,22 +198,18 @@ def read_lerobot(
         clips: dict[str, ClipRef] = {}
         for key in cameras:
             if v3:
-                col = f"videos/{key}"
+                # The armnetbench adapter's reading of the location columns: indices, times,
+                # the path template's documented keys only, and a path inside the dataset.
                 try:
-                    chunk, file_ = row[f"{col}/chunk_index"], row[f"{col}/file_index"]
-                    start, stop = row[f"{col}/from_timestamp"], row[f"{col}/to_timestamp"]
-                except KeyError as exc:
-                    raise JudgeInputError(
-                        f"episode {eid!r} ({where}): no {col}/... location columns ({exc})"
-                    ) from None
-                ok = all(isinstance(v, int | float) and math.isfinite(v) for v in (start, stop))
-                if not ok or not 0 <= start < stop:
+                    clip = v3_clip(row, key, ds, template, info_path, fps, where)
+                except SourceFormatError as exc:
+                    raise JudgeInputError(f"episode {eid!r}: {exc}") from None
+                if clip.start < 0 or clip.end <= clip.start:
                     raise JudgeInputError(
                         f"episode {eid!r} ({where}): camera {key!r} has no frames"
-                        f" (from_timestamp {start!r} to_timestamp {stop!r})"
+                        f" (from_timestamp {clip.start!r} to_timestamp {clip.stop!r})"
                     )
-                rel = _fill(template, info_path, video_key=key, chunk_index=chunk, file_index=file_)
-                clips[key] = ClipRef(ds / rel, float(start), float(stop) - 0.5 / float(fps))
+                clips[key] = ClipRef(clip.path, float(clip.start), float(clip.end))
             else:
                 rel = _fill(
                     template,

@@ -78,6 +78,7 @@ from .base import (
     resolve_inside,
     unrecognised,
 )
+from .lerobot_v3 import v3_clip
 from .templates import fill_template
 
 SUBSET = "armnetbench"
@@ -156,19 +157,6 @@ def _episodes_v3(ds: Path) -> list[dict[str, Any]]:
     for f in files:
         rows += read_table(f, what="episode table")
     return rows
-
-
-def _is_index(value: Any) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 10**9
-
-
-def _is_time(value: Any) -> bool:
-    return (
-        isinstance(value, int | float)
-        and not isinstance(value, bool)
-        and math.isfinite(value)
-        and value >= 0
-    )
 
 
 def _episodes_v2(ds: Path) -> list[dict[str, Any]]:
@@ -252,37 +240,10 @@ def _read_dataset(ds: Path) -> Iterator[Candidate]:
         for name, key, role in VIEW_LAYOUTS[layout]:
             media: MediaRef
             if v3:
-                col = f"videos/{key}"
-                try:
-                    chunk, file_ = row[f"{col}/chunk_index"], row[f"{col}/file_index"]
-                    start, stop = row[f"{col}/from_timestamp"], row[f"{col}/to_timestamp"]
-                except KeyError as exc:
-                    raise SourceFormatError(
-                        where, f"no {col}/... location columns ({exc})"
-                    ) from exc
-                if not all(_is_index(v) for v in (chunk, file_)) or not (
-                    _is_time(start) and _is_time(stop) and start < stop
-                ):
-                    raise SourceFormatError(
-                        where,
-                        f"{col}: chunk_index {chunk!r:.30} / file_index {file_!r:.30} must be "
-                        f"indices and from_timestamp {start!r:.30} < to_timestamp {stop!r:.30} "
-                        "seconds",
-                    )
-                path = resolve_inside(
-                    ds,
-                    fill_template(
-                        video_path,
-                        {"video_key": key, "chunk_index": chunk, "file_index": file_},
-                        "video_path",
-                        info_path,
-                    ),
-                    "video_path",
-                    where,
-                )
+                clip = v3_clip(row, key, ds, video_path, info_path, fps, where)
+                path, start, stop = clip.path, clip.start, clip.stop
                 label_s = f"{path} [{start:.3f}s, {stop:.3f}s) episode {idx}"
-                # The next episode starts at ``stop``: end half a frame before it.
-                media = LoadedMedia(partial(_cut, path, start, stop - 0.5 / fps, label_s), label_s)
+                media = LoadedMedia(partial(_cut, path, start, clip.end, label_s), label_s)
                 clip_range[name] = [start, stop]
             else:
                 filled = fill_template(
