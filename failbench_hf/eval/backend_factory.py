@@ -14,7 +14,13 @@ import contextlib
 import inspect
 
 from .backends.base import Backend, BackendError
-from .backends.registry import backend_class, backend_takes, create_backend, require
+from .backends.registry import (
+    backend_class,
+    backend_takes,
+    create_backend,
+    init_parameters,
+    require,
+)
 from .tasks import (
     DetectorConfig,
     TaskConfig,
@@ -49,7 +55,7 @@ def make_backend(detector: DetectorConfig, concurrency: int | None = None) -> Ba
         options.setdefault("model", detector.model)
     if concurrency is not None and backend_takes(detector.backend, "concurrency"):
         options["concurrency"] = concurrency
-    params = inspect.signature(backend_class(detector.backend).__init__).parameters
+    params = init_parameters(backend_class(detector.backend))
     missing = [
         k
         for k, p in params.items()

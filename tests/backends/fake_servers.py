@@ -52,6 +52,7 @@ class Arrival:
     images: list[tuple[str, tuple[int, int]]] = field(default_factory=list)  # (mime, size)
     videos: list[str] = field(default_factory=list)  # mime or URL scheme of video parts
     body: dict[str, Any] = field(default_factory=dict)
+    raw: bytes = b""  # the body as it came over the wire
 
 
 class ScriptedServer:
@@ -145,6 +146,7 @@ class ScriptedServer:
                 path=h.path,
                 headers={k.lower(): v for k, v in h.headers.items()},
                 body=body,
+                raw=raw,
             )
             self.arrivals.append(arrival)
             over_budget = len(self.arrivals) > self.max_requests

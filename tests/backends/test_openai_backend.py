@@ -99,6 +99,33 @@ def test_faults_are_retried_and_never_become_answers(key: str) -> None:
     assert second.start - first.end >= 0.9
 
 
+def test_the_body_is_serialised_once_and_every_attempt_posts_the_same_bytes(
+    key: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 27: the body is built and serialised once, in the preparation; the client never
+    serialises it again, neither on the first attempt nor on a retry."""
+    import openai._base_client
+
+    calls = []
+    real = openai._base_client.openapi_dumps
+    monkeypatch.setattr(
+        openai._base_client, "openapi_dumps", lambda obj: calls.append(obj) or real(obj)
+    )
+    faults = {"s0": ["503"], "s1": ["drop"]}
+    reqs = [request(f"s{i}", images=1, video_frames=2) for i in range(3)]
+    with serving("openai", faults=faults) as server:
+        with make(server, max_retries=2) as backend:
+            results = backend.generate(reqs)
+            built = [backend._prepare(r) for r in reqs]
+    assert [r.attempts for r in results] == [2, 2, 1]
+    assert calls == []
+    seen = server.by_sample()
+    for i, sent in enumerate(built):
+        arrivals = seen[f"s{i}"]
+        assert [a.raw for a in arrivals] == [sent] * len(arrivals)
+        assert all(a.headers["content-type"] == "application/json" for a in arrivals)
+
+
 def test_request_that_keeps_failing_becomes_request_failure(key: str) -> None:
     faults = {"bad": ["503"] * 10, "refused": ["400"]}
     reqs = [request("ok1"), request("bad"), request("refused"), request("ok2")]
@@ -216,7 +243,30 @@ def test_malformed_request_names_the_sample(key: str) -> None:
 
 
 def test_config_errors() -> None:
-    with pytest.raises(BackendError, match="does not accept colour"):
+    # The keys every API backend takes (their one home: ApiBackend) are listed with its own.
+    with pytest.raises(BackendError, match="does not accept colour.*model.*concurrency.*timeout_s"):
         create_backend("openai", {"model": "m", "colour": "red"})
+    with pytest.raises(BackendError, match="concurrency must be at least 1"):
+        create_backend("openai", {"model": "m", "base_url": "http://x/v1", "concurrency": "0"})
     with pytest.raises(BackendError, match="send_video_as must be one of"):
         create_backend("openai", {"model": "m", "base_url": "http://x/v1", "send_video_as": "gif"})
+
+
+def test_init_parameters_read_a_forwarded_kwargs_through_to_the_base() -> None:
+    from failbench_hf.eval.backends.base import Backend
+    from failbench_hf.eval.backends.registry import init_parameters
+    from failbench_hf.eval.backends.retry import ApiBackend
+
+    keys = init_parameters(OpenAIBackend)
+    assert {"model", "base_url", "extra_body"} <= set(keys)
+    assert set(init_parameters(ApiBackend)) <= set(keys)  # the call keys, stated once
+    assert keys["timeout_s"].default == 300.0 and "calls" not in keys
+
+    class TakesAnything(Backend):  # a ``**kwargs`` that reaches object: any key
+        def __init__(self, model: str, **options) -> None:
+            self.options = options
+
+    assert [p.kind.name for p in init_parameters(TakesAnything).values()] == [
+        "POSITIONAL_OR_KEYWORD",
+        "VAR_KEYWORD",
+    ]

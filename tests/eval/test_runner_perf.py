@@ -202,6 +202,7 @@ def test_the_posted_body_is_what_the_clients_create_would_send(monkeypatch):
     pytest.importorskip("openai")
     import PIL.Image
     from openai._utils import maybe_transform
+    from openai._utils._json import openapi_dumps
     from openai.types.chat import completion_create_params
 
     from failbench_hf.eval.backends.openai_backend import OpenAIBackend
@@ -228,9 +229,11 @@ def test_the_posted_body_is_what_the_clients_create_would_send(monkeypatch):
             ],  # fmt: skip
             generation={"max_new_tokens": 8, "do_sample": False, "top_k": 5, "seed": 1},
         )
-        body = backend._prepare(request)
+        body = backend._body(request)
         params = completion_create_params.CompletionCreateParamsNonStreaming
         assert maybe_transform(body, params) == body
+        # Serialised once, as the bytes the client would write for ``body=`` (issue 27).
+        assert backend._prepare(request) == openapi_dumps(body)
         assert body["chat_template_kwargs"] == {"enable_thinking": False} and body["top_k"] == 5
         assert len(body["messages"][1]["content"]) == 4
     finally:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 
 import pytest
 import yaml
 
-from failbench_hf.eval.backends.registry import backend_class
+from failbench_hf.eval.backends.registry import backend_class, init_parameters
 from failbench_hf.eval.tasks import (
     TaskConfigError,
     apply_model_args,
@@ -72,7 +71,7 @@ def test_every_detector_yaml_loads_and_fits_its_backend(name):
     # Every backend option is a keyword the backend's constructor takes (checked against the
     # class itself; its optional library is not needed for that).
     cls = backend_class(det.backend)
-    params = inspect.signature(cls.__init__).parameters
+    params = init_parameters(cls)
     for key in det.backend_options:
         assert key in params, f"{name}: backend {det.backend!r} takes no option {key!r}"
 

@@ -39,17 +39,7 @@ from .common import (
     token_count,
 )
 from .openai_backend import public_url
-from .retry import (
-    BACKOFF_BASE_S,
-    BACKOFF_MAX_S,
-    MAX_RETRIES,
-    MAX_RETRY_AFTER_S,
-    ApiBackend,
-    ErrorInfo,
-    MalformedResponse,
-    Reply,
-    parse_retry_after,
-)
+from .retry import ApiBackend, ErrorInfo, MalformedResponse, Reply, parse_retry_after
 
 log = logging.getLogger(__name__)
 
@@ -132,11 +122,10 @@ class GeminiBackend(ApiBackend):
     * ``base_url`` (unset = Google's endpoint) and ``api_version`` (unset = the library's).
     * ``api_key_env``: the environment variable holding the key; default: ``GEMINI_API_KEY``,
       then ``GOOGLE_API_KEY``.
-    * ``concurrency`` (8): requests in flight; also the runner's batch size.
-    * ``max_retries`` (5), ``backoff_base_s`` (1.0), ``backoff_max_s`` (60),
-      ``max_retry_after_s`` (300): the retry policy. A 429's ``Retry-After`` header or its
+    * ``concurrency``, ``max_retries``, ``backoff_base_s``, ``backoff_max_s``,
+      ``max_retry_after_s``, ``timeout_s``: the keys of every API backend
+      (:class:`.retry.ApiBackend`); a 429's ``Retry-After`` header or its
       ``RetryInfo.retryDelay`` is honoured.
-    * ``timeout_s`` (300): per-attempt time limit.
     * ``image_format`` (``jpeg``) / ``jpeg_quality`` (90).
     * ``send_video_as`` (``frames``): ``frames`` or ``inline_video``.
     * ``thinking_budget`` (unset; ``0`` off, ``-1`` dynamic), ``thinking_level`` (unset; e.g.
@@ -154,18 +143,13 @@ class GeminiBackend(ApiBackend):
         base_url: str | None = None,
         api_version: str | None = None,
         api_key_env: str | None = None,
-        concurrency: int | str = 8,
-        max_retries: int | str = MAX_RETRIES,
-        backoff_base_s: float | str = BACKOFF_BASE_S,
-        backoff_max_s: float | str = BACKOFF_MAX_S,
-        max_retry_after_s: float | str = MAX_RETRY_AFTER_S,
-        timeout_s: float | str = 300.0,
         image_format: str = "jpeg",
         jpeg_quality: int | str = 90,
         send_video_as: str = "frames",
         thinking_budget: int | str | None = None,
         thinking_level: str | None = None,
         include_thoughts: bool | str | None = None,
+        **calls: Any,
     ) -> None:
         from .registry import require
 
@@ -176,9 +160,7 @@ class GeminiBackend(ApiBackend):
         self.model = str(model)
         self.base_url = check_base_url(base_url, "gemini")
         self.api_version = str(api_version) if api_version else None
-        self._configure_calls(
-            concurrency, max_retries, backoff_base_s, backoff_max_s, max_retry_after_s, timeout_s
-        )
+        super().__init__(**calls)
         self.image_format = as_choice("image_format", image_format, ("jpeg", "png"))
         self.jpeg_quality = as_int("jpeg_quality", jpeg_quality)
         self.send_video_as = as_choice("send_video_as", send_video_as, ("frames", "inline_video"))

@@ -41,17 +41,7 @@ from .common import (
     reject_beams,
     request_error,
 )
-from .retry import (
-    BACKOFF_BASE_S,
-    BACKOFF_MAX_S,
-    MAX_RETRIES,
-    MAX_RETRY_AFTER_S,
-    ApiBackend,
-    ErrorInfo,
-    MalformedResponse,
-    Reply,
-    parse_retry_after,
-)
+from .retry import ApiBackend, ErrorInfo, MalformedResponse, Reply, parse_retry_after
 
 log = logging.getLogger(__name__)
 
@@ -168,10 +158,9 @@ class OpenAIBackend(ApiBackend):
     * ``api_key_env`` (``OPENAI_API_KEY``): the environment variable holding the key. If it is
       unset and ``base_url`` is given, the placeholder ``EMPTY`` is sent (what local vLLM or
       SGLang servers expect); without ``base_url`` a missing key is an error.
-    * ``concurrency`` (8): requests in flight at once; also the runner's batch size.
-    * ``max_retries`` (5), ``backoff_base_s`` (1.0), ``backoff_max_s`` (60),
-      ``max_retry_after_s`` (300): the retry policy (:class:`.retry.RetryPolicy`).
-    * ``timeout_s`` (300): per-attempt time limit; a time out is retried.
+    * ``concurrency``, ``max_retries``, ``backoff_base_s``, ``backoff_max_s``,
+      ``max_retry_after_s``, ``timeout_s``: the keys of every API backend
+      (:class:`.retry.ApiBackend`).
     * ``image_format`` (``jpeg``) / ``jpeg_quality`` (90): how images are encoded.
     * ``image_detail`` (unset): OpenAI's ``detail`` (``low``/``high``/``auto``), e.g. ``low`` for
       RoboFAC's official evaluation.
@@ -194,12 +183,6 @@ class OpenAIBackend(ApiBackend):
         model: str,
         base_url: str | None = None,
         api_key_env: str = "OPENAI_API_KEY",
-        concurrency: int | str = 8,
-        max_retries: int | str = MAX_RETRIES,
-        backoff_base_s: float | str = BACKOFF_BASE_S,
-        backoff_max_s: float | str = BACKOFF_MAX_S,
-        max_retry_after_s: float | str = MAX_RETRY_AFTER_S,
-        timeout_s: float | str = 300.0,
         image_format: str = "jpeg",
         jpeg_quality: int | str = 90,
         image_detail: str | None = None,
@@ -209,6 +192,7 @@ class OpenAIBackend(ApiBackend):
         max_tokens_param: str = "max_tokens",
         reasoning_effort: str | None = None,
         extra_body: Mapping[str, Any] | str | None = None,
+        **calls: Any,
     ) -> None:
         from .registry import require
 
@@ -218,9 +202,7 @@ class OpenAIBackend(ApiBackend):
         self.model = str(model)
         self.base_url = check_base_url(base_url, "openai")
         self.api_key_env = str(api_key_env)
-        self._configure_calls(
-            concurrency, max_retries, backoff_base_s, backoff_max_s, max_retry_after_s, timeout_s
-        )
+        super().__init__(**calls)
         self.image_format = as_choice("image_format", image_format, ("jpeg", "png"))
         self.jpeg_quality = as_int("jpeg_quality", jpeg_quality)
         self.image_detail = (
@@ -268,7 +250,15 @@ class OpenAIBackend(ApiBackend):
 
     # -- requests ---------------------------------------------------------------------------
 
-    def _prepare(self, request: ModelRequest) -> dict[str, Any]:
+    def _prepare(self, request: ModelRequest) -> bytes:
+        """The request body as the bytes every attempt posts (:func:`encode_body`)."""
+        body = self._body(request)
+        try:
+            return encode_body(body)
+        except (TypeError, ValueError) as exc:  # a NaN setting, a YAML date in extra_body
+            raise request_error(request, f"the request body is not valid JSON: {exc}") from None
+
+    def _body(self, request: ModelRequest) -> dict[str, Any]:
         """The chat-completions body: messages, decoding settings and extra fields."""
         generation = normalize_generation(request)
         reject_beams(request, generation, "openai")
@@ -327,14 +317,16 @@ class OpenAIBackend(ApiBackend):
             return ErrorInfo(False, f"{type(exc).__name__}: {exc}")
         return None
 
-    async def _send(self, prepared: dict[str, Any]) -> Any:
-        # The body is final (built in a worker thread before its slot freed, :meth:`_prepare`),
-        # so it is posted as it is: ``chat.completions.create`` would first walk every part of
-        # it again against its typed schema, on the event loop, after the slot freed (~30 ms a
-        # request with 32 frames, serial across the loop's calls; issue 19 measured each round
-        # starting ~70 ms late). For our plain JSON bodies that walk changes nothing (tested).
+    async def _send(self, prepared: bytes) -> Any:
+        # The body is final bytes (serialised once, in a worker thread, before its slot freed:
+        # :meth:`_prepare`), so it is posted as it is. ``chat.completions.create`` would first
+        # walk every part of it again against its typed schema, on the event loop, after the
+        # slot freed (~30 ms a request with 32 frames, serial across the loop's calls; issue 19
+        # measured each round starting ~70 ms late); ``post(body=...)`` would still serialise
+        # it again on the loop at every attempt (issue 27). The client's default Content-Type
+        # is JSON; the bytes are the ones it would write (tested).
         response = await self._client.post(
-            "/chat/completions", cast_to=self._completion, body=prepared
+            "/chat/completions", cast_to=self._completion, content=prepared
         )
         if not getattr(response, "choices", None):
             raise MalformedResponse("the server returned no choices")
@@ -398,6 +390,12 @@ class OpenAIBackend(ApiBackend):
         # The models list is the one route every OpenAI-compatible server (vLLM, SGLang) has.
         auth = f' -H "Authorization: Bearer ${self.api_key_env}"' if self.base_url is None else ""
         return f"curl{auth} {url}/models"
+
+
+def encode_body(body: Mapping[str, Any]) -> bytes:
+    """``body`` as JSON bytes, spelled as the openai client writes a JSON body (UTF-8, no
+    ASCII escapes, no spaces, NaN refused), so posting these bytes sends what ``body=`` would."""
+    return json.dumps(body, ensure_ascii=False, separators=(",", ":"), allow_nan=False).encode()
 
 
 def redact_mapping(value: Any, secrets: list[str | None]) -> Any:

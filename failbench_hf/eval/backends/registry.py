@@ -118,10 +118,10 @@ def create_backend(name: str, config: Mapping[str, Any] | None = None) -> Backen
     """
     cls = backend_class(name)
     config = dict(config or {})
-    params = inspect.signature(cls.__init__).parameters
+    params = init_parameters(cls)
     takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     if not takes_any:
-        accepted = [k for k, p in params.items() if k != "self" and p.kind is not p.VAR_POSITIONAL]
+        accepted = list(params)
         unknown = sorted(set(config) - set(accepted))
         if unknown:
             raise BackendError(
@@ -133,4 +133,31 @@ def create_backend(name: str, config: Mapping[str, Any] | None = None) -> Backen
 
 def backend_takes(name: str, option: str) -> bool:
     """Whether backend ``name``'s constructor has the keyword ``option``."""
-    return option in inspect.signature(backend_class(name).__init__).parameters
+    return option in init_parameters(backend_class(name))
+
+
+def init_parameters(cls: type) -> dict[str, inspect.Parameter]:
+    """The keywords ``cls(...)`` takes, by name (``self`` and ``*args`` left out).
+
+    A constructor's ``**kwargs`` is read as passed on to the base class's (an API backend's
+    ``**calls`` to :class:`.retry.ApiBackend`, which states the keys every API backend takes),
+    so that one's keywords count too; a ``**kwargs`` that reaches ``object`` stays in the
+    result: the class takes any key.
+    """
+    params: dict[str, inspect.Parameter] = {}
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None:
+            continue
+        if klass is object:
+            params["kwargs"] = inspect.Parameter("kwargs", inspect.Parameter.VAR_KEYWORD)
+            break
+        forwards = False
+        for key, p in list(inspect.signature(init).parameters.items())[1:]:
+            if p.kind is p.VAR_KEYWORD:
+                forwards = True
+            elif p.kind is not p.VAR_POSITIONAL:
+                params.setdefault(key, p)
+        if not forwards:
+            break
+    return params

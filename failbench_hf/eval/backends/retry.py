@@ -41,6 +41,7 @@ import asyncio
 import email.utils
 import json
 import logging
+import os
 import random
 import socket
 import threading
@@ -356,6 +357,18 @@ class EventLoopThread:
             self._loop.close()
 
 
+def _runs(items: Sequence[T], n: int) -> list[Sequence[T]]:
+    """``items`` cut into at most ``n`` consecutive runs of near-equal length, in order."""
+    n = max(1, min(n, len(items)))
+    size, extra = divmod(len(items), n)
+    out, start = [], 0
+    for k in range(n):
+        end = start + size + (k < extra)
+        out.append(items[start:end])
+        start = end
+    return out
+
+
 class MalformedResponse(Exception):
     """A reply that arrived but holds no usable answer (no choices, JSON cut off); retried."""
 
@@ -383,8 +396,11 @@ class ApiBackend(Backend):
     and returns one :class:`ModelResponse` or :class:`RequestFailure` per request, in order.
     The client lives on the backend's own :class:`EventLoopThread`.
 
-    A subclass's constructor calls :meth:`_configure_calls` with its retry and time-out keys
-    and, once its own settings are read, :meth:`_connect` with the API key. It implements the
+    The keys every API backend takes (``concurrency``, the retry policy's, ``timeout_s``) are
+    this class's constructor's, stated once: a subclass's constructor takes its own keys and
+    ``**calls``, which it passes to ``super().__init__`` (the registry reads the keys through
+    to here, :func:`.registry.init_parameters`), and, once its own settings are read, calls
+    :meth:`_connect` with the API key. It implements the
     hooks: :meth:`_make_client`, :meth:`_prepare`, :meth:`_send`, :meth:`_classify`,
     :meth:`_read` and :meth:`_close_client`. The key is kept only to hand to the client and to
     redact error messages with; it never goes into :meth:`describe`.
@@ -394,16 +410,23 @@ class ApiBackend(Backend):
     policy: RetryPolicy
     timeout_s: float
 
-    def _configure_calls(
+    def __init__(
         self,
-        concurrency: Any,
-        max_retries: Any,
-        backoff_base_s: Any,
-        backoff_max_s: Any,
-        max_retry_after_s: Any,
-        timeout_s: Any,
+        *,
+        concurrency: int | str = 8,
+        max_retries: int | str = MAX_RETRIES,
+        backoff_base_s: float | str = BACKOFF_BASE_S,
+        backoff_max_s: float | str = BACKOFF_MAX_S,
+        max_retry_after_s: float | str = MAX_RETRY_AFTER_S,
+        timeout_s: float | str = 300.0,
     ) -> None:
-        """Read the keys every API backend shares (strings accepted, as from ``--model-args``)."""
+        """The keys every API backend shares (strings accepted, as from ``--model-args``):
+
+        * ``concurrency`` (8): requests in flight at once; also the runner's batch size.
+        * ``max_retries`` (5), ``backoff_base_s`` (1.0), ``backoff_max_s`` (60),
+          ``max_retry_after_s`` (300): the retry policy (:class:`RetryPolicy`).
+        * ``timeout_s`` (300): per-attempt time limit; a time out is retried.
+        """
         self.concurrency = as_int("concurrency", concurrency)
         if self.concurrency < 1:
             raise BackendError(f"concurrency must be at least 1, got {concurrency!r}")
@@ -520,10 +543,18 @@ class ApiBackend(Backend):
             attempts=outcome.attempts,
         )
 
+    def _prepare_run(self, requests: Sequence[ModelRequest]) -> list[Any]:
+        return [self._prepare(r) for r in requests]
+
     async def _batch(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:
         # Every request is built (images encoded, in worker threads) before anything is sent,
-        # so a malformed request fails the batch without having spent any calls.
-        prepared = await asyncio.gather(*(asyncio.to_thread(self._prepare, r) for r in requests))
+        # so a malformed request fails the batch without having spent any calls. One thread
+        # a core, each building a run of the batch: the encoders release the GIL, so that
+        # uses the cores, while a thread a request handed every one of the batch's results
+        # back to the loop by itself (issue 27: at C=64, 64 wake-ups of the loop a batch).
+        runs = _runs(requests, os.cpu_count() or 1)
+        built = await asyncio.gather(*(asyncio.to_thread(self._prepare_run, run) for run in runs))
+        prepared = [p for run in built for p in run]
         # One limit for the whole backend, not per batch: the runner keeps a second batch in
         # flight while the first one's stragglers (a long Retry-After) finish, and the server
         # still never sees more than ``concurrency`` calls at once. Created here, on the loop.
