@@ -45,6 +45,7 @@ import argparse
 import asyncio
 import json
 import os
+import re
 import sys
 import tempfile
 import threading
@@ -393,15 +394,14 @@ def full_build(root: Path) -> Path:
     return root / "ds"
 
 
+#: A record's ``latency_s`` field as the prediction store writes it (sorted keys, ``": "``).
+_LATENCY = re.compile(rb'"latency_s": (?:null|[0-9][0-9.eE+-]*)')
+
+
 def _records(run: Path) -> bytes:
-    """A run's ``predictions.jsonl`` without the one field that may differ, ``latency_s``."""
-    lines = (run / "predictions.jsonl").read_bytes().splitlines()
-    out = []
-    for line in lines:
-        record = json.loads(line)
-        record.pop("latency_s", None)
-        out.append(json.dumps(record, sort_keys=True))
-    return "\n".join(out).encode()
+    """A run's ``predictions.jsonl`` as written, with the one field that may differ,
+    ``latency_s``, blanked: the trees' records must be equal byte for byte otherwise."""
+    return _LATENCY.sub(b'"latency_s": _', (run / "predictions.jsonl").read_bytes())
 
 
 def cases(args: argparse.Namespace) -> None:
