@@ -105,18 +105,21 @@ def judge_run(ds: Path, out: Path, pixels: bool) -> float:
     # not counted, as the floor's import of av is not.
     import datasets  # noqa: F401
 
-    import failbench_hf.eval.runner  # noqa: F401
+    from failbench_hf.eval.runner import RunOptions
     from failbench_hf.judge import JudgeOptions, judge
 
-    opts = JudgeOptions(
-        inputs=[str(ds)],
-        detector="always-success" if pixels else "random",
-        out=out,
-        progress=False,
-        print_table=False,
-        bootstrap=50,
-        backend_factory=(lambda d, c: _Instant()) if pixels else None,
-    )
+    run = {
+        "task": "failbench",
+        "detector": "always-success" if pixels else "random",
+        "out": out,
+        "progress": False,
+        "print_table": False,
+        "backend_factory": (lambda d, c: _Instant()) if pixels else None,
+    }
+    try:
+        opts = JudgeOptions(inputs=[str(ds)], run=RunOptions(**run), bootstrap=50)
+    except TypeError:  # an --old tree from before JudgeOptions.run: the run's fields are flat
+        opts = JudgeOptions(inputs=[str(ds)], bootstrap=50, **run)
     start = time.perf_counter()
     result = judge(opts)
     elapsed = time.perf_counter() - start

@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 import yaml
 from backends.fake_servers import serving
-from test_leaderboard import _push_module
 
 from failbench_hf.cli import main
 from failbench_hf.eval.backends.base import BackendError
 from failbench_hf.eval.backends.registry import create_backend
 from failbench_hf.eval.secrets import drop_secrets, mask_url_credentials, secret_values
 from failbench_hf.subsets import SUBSETS
+from tests.results.test_leaderboard import _push_module
 
 from .conftest import make_row, write_rows
 
