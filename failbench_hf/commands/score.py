@@ -20,6 +20,8 @@ HELP = "score a run directory or predictions.jsonl against the dataset's labels"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from ..scoring import INVALID_POLICIES
+
     parser.add_argument(
         "predictions",
         metavar="PREDICTIONS_OR_RUN",
@@ -33,6 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         " else failbench (all subsets)",
     )
     parser.add_argument(
+        "--subsets",
+        default=None,
+        metavar="A,B,...",
+        help="score only these subsets of the task (comma-separated); the macros are over them"
+        " (the paper's Guardian vs InternVL3-8B on eleven subsets)",
+    )
+    parser.add_argument(
         "--allow-partial",
         action="store_true",
         help="exit 0 on an incomplete run (the table is still headed as incomplete)",
@@ -42,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--invalid",
-        choices=("wrong", "exclude"),
+        choices=INVALID_POLICIES,
         default=None,
         help="count unparseable answers as wrong, or drop them ('samples the model answered');"
         " default: the run's own task setting (metric.invalid in config.json), else wrong",
@@ -62,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
             path,
             dataset=args.dataset,
             task=args.task,
+            subsets=[x.strip() for x in args.subsets.split(",")] if args.subsets else None,
             invalid=args.invalid,
             bootstrap=args.bootstrap,
             seed=args.seed,

@@ -25,6 +25,7 @@ opened by :func:`failbench_hf.eval.dataset.open_dataset`: this module never impo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sys
 from collections import Counter
@@ -33,16 +34,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple
 
-from ..scoring import ScoringInputError, score
+from ..scoring import INVALID_DEFAULT, ScoringInputError, score
 from ..subsets import PAPER_ORDER
 from ..tables import subset_counts
 from .dataset import RunError, made_dataset, open_dataset, select_samples
-from .predictions import (
+from .prediction_lines import (
+    SHOWN,
     Answer,
     AnswerFile,
-    read_answers,
-    resolve_predictions_path,
+    PredictionsFormatError,
+    Problems,
 )
+from .predictions import read_answers, resolve_predictions_path
 from .runconfig import CONFIG_FILE, RunConfig, invalid_policy, read_run_config
 from .rundir import withhold_macros
 from .tasks import (
@@ -73,9 +76,6 @@ __all__ = [
     "score_path",
 ]
 
-# How many ids an error message names before it says "and N more".
-SHOWN = 10
-
 
 class JoinError(ValueError):
     """Answers that cannot be scored against the dataset; the message names what is wrong."""
@@ -97,7 +97,8 @@ class Reference:
     ``expected`` are the task's selection (subsets, view filter, shard); ``subset_of`` and
     ``label_of`` cover every row of the opened dataset, so an id outside the selection can be
     told apart from one the dataset does not hold. ``absent_subsets`` are subsets the task
-    names that have no row in the dataset.
+    names that have no row in the dataset. ``roles_of`` is each row's view roles in order (the
+    crop comparison leaves out the samples whose only view is a wrist camera).
     """
 
     spec: str
@@ -110,6 +111,10 @@ class Reference:
     subset_of: dict[str, str]
     label_of: dict[str, int]
     absent_subsets: list[str]
+    roles_of: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    #: Each row's ``failure_type`` (provenance; None for successes and where the source gives
+    #: none), for the breakdown by failure type.
+    failure_type_of: dict[str, str | None] = field(default_factory=dict)
 
     @property
     def expected_by_subset(self) -> dict[str, int]:
@@ -205,7 +210,22 @@ def reference_of(
         subset_of=dict(zip(data.sample_ids, data.subsets, strict=True)),
         label_of=dict(zip(data.sample_ids, data.labels, strict=True)),
         absent_subsets=absent,
+        roles_of={
+            sid: tuple(str(v.get("role")) for v in views)
+            for sid, views in zip(data.sample_ids, data.views, strict=True)
+        },
+        failure_type_of=_failure_types(data),
     )
+
+
+def _failure_types(data: Any) -> dict[str, str | None]:
+    """``sample_id -> provenance.failure_type`` of an opened dataset (empty without the column)."""
+    ds = data.dataset
+    if "provenance" not in ds.column_names:
+        return {}
+    column = ds.select_columns(["provenance"]).with_format("arrow")[:]["provenance"]
+    types = column.combine_chunks().field("failure_type").to_pylist()
+    return dict(zip(data.sample_ids, types, strict=True))
 
 
 @dataclass
@@ -218,6 +238,15 @@ class RunContext:
     fingerprint: str | None
     shard: tuple[int, int] | None
     config: RunConfig
+
+    def parser(self) -> Any:
+        """The parser the run's task and detector name (:meth:`.runconfig.RunConfig.parser`):
+        every prediction of the run must follow from its ``raw_output`` by it. None for an
+        ensemble (no detector config: its predictions are votes)."""
+        try:
+            return self.config.parser()
+        except PredictionsFormatError as exc:
+            raise JoinError(f"{self.dataset}: {exc}") from None
 
 
 def run_context(directory: str | Path) -> RunContext | None:
@@ -276,13 +305,15 @@ class Joined:
     labels: list[int]
     predictions: list[int]
     missing: dict[str, list[str]]
-    problems: list[str]
+    problems: Problems
     torn_line: int | None
     source: str
     # The parts of ``problems``, for a caller that lists them one per line (validate).
     unknown: list[Answer] = field(default_factory=list)
     outside: list[Answer] = field(default_factory=list)
     disagreements: list[str] = field(default_factory=list)
+    #: The problems that are not a disagreeing label or subset (see :attr:`unplaceable`).
+    unplaced: Problems = field(default_factory=Problems)
 
     def rows(self) -> list[ScoredRow]:
         """One (sample_id, subset, label, prediction) per scored sample, labels the dataset's."""
@@ -297,7 +328,7 @@ class Joined:
         dataset does not hold, ids outside the task's selection. A reader that shows the
         dataset's labels (the report, the browser) refuses these and only notes a file's own
         label that disagrees, since that label is never used."""
-        return [p for p in self.problems if p not in self.disagreements]
+        return self.unplaced
 
     @property
     def n_scored(self) -> int:
@@ -411,7 +442,7 @@ def _disagreements(
 
 def join(answers: AnswerFile, reference: Reference) -> Joined:
     """Join ``answers`` to ``reference``: dataset labels, problems, coverage (never raises)."""
-    problems = list(answers.problems)
+    unplaced = Problems(answers.problems)
     by_id = {a.sample_id: a for a in answers.answers}
     expected = set(reference.expected)
     unknown = [a for a in answers.answers if a.sample_id not in reference.subset_of]
@@ -421,12 +452,12 @@ def join(answers: AnswerFile, reference: Reference) -> Joined:
         if a.sample_id in reference.subset_of and a.sample_id not in expected
     ]
     if unknown:
-        problems.append(
+        unplaced.append(
             f"{len(unknown)} sample id(s) not in dataset {reference.spec!r}:"
             f" {name_some([f'{a.sample_id!r} (line {a.line})' for a in unknown])}"
         )
     if outside:
-        problems.append(
+        unplaced.append(
             f"{len(outside)} sample id(s) outside task {reference.task_name!r}'s selection:"
             f" {name_some([f'{a.sample_id!r} (line {a.line})' for a in outside])}"
         )
@@ -438,6 +469,7 @@ def join(answers: AnswerFile, reference: Reference) -> Joined:
         )
         if (problem := _disagreements(answers.answers, what, truth, note))
     ]
+    problems = Problems(unplaced)
     problems.extend(disagreements)
     ordered = [by_id[s] for s in reference.expected if s in by_id]
     missing: dict[str, list[str]] = {}
@@ -459,6 +491,7 @@ def join(answers: AnswerFile, reference: Reference) -> Joined:
         unknown=unknown,
         outside=outside,
         disagreements=disagreements,
+        unplaced=unplaced,
     )
 
 
@@ -468,6 +501,7 @@ def join_path(
     task: Any | None = None,
     *,
     check_fingerprint: bool = False,
+    subsets: Sequence[str] | None = None,
 ) -> Joined:
     """Read a run directory or predictions file and join it to its dataset.
 
@@ -475,7 +509,9 @@ def join_path(
     if given, else the run's, else ``failbench`` (all subsets). A file with neither a run
     config nor ``dataset`` is a JoinError: there would be no labels to score against.
     With ``check_fingerprint``, a dataset whose fingerprint differs from the run's is an error;
-    otherwise it is a note on stderr.
+    otherwise it is a note on stderr. ``subsets`` narrows the task to those subsets (the
+    paper's Guardian-vs-InternVL3 comparison on eleven, L757): the other subsets' answers are
+    set aside, so the scores and macros are over the named subsets only.
     """
     file = resolve_predictions_path(path)
     context = run_context(file.parent)
@@ -486,6 +522,8 @@ def join_path(
         )
     ds = dataset or context.dataset
     task_cfg = task or (context.task if context else "failbench")
+    if subsets is not None:
+        task_cfg = _narrowed(task_cfg, subsets)
     reference = reference_for(
         ds,
         task_cfg,
@@ -506,7 +544,38 @@ def join_path(
         if check_fingerprint:
             raise JoinError(message)
         print(f"note: {message}; labels are taken from {ds!r}", file=sys.stderr)
-    return join(read_answers(file), reference)
+    answers = read_answers(file, context.parser() if context else None)
+    if subsets is not None:
+        # An id the dataset does not hold stays in, so the join still names it.
+        keep = set(reference.task_subsets)
+        answers = dataclasses.replace(
+            answers,
+            answers=[
+                a
+                for a in answers.answers
+                if a.sample_id not in reference.subset_of
+                or reference.subset_of[a.sample_id] in keep
+            ],
+        )
+    return join(answers, reference)
+
+
+def _narrowed(task: Any, subsets: Sequence[str]) -> TaskConfig:
+    """``task`` restricted to ``subsets`` (each one of the task's), a JoinError otherwise."""
+    try:
+        cfg = task if isinstance(task, TaskConfig) else load_task(task)
+    except TaskConfigError as exc:
+        raise JoinError(str(exc)) from exc
+    wanted = list(dict.fromkeys(subsets))
+    unknown = [s for s in wanted if s not in cfg.subsets]
+    if unknown or not wanted:
+        raise JoinError(
+            f"--subsets: {', '.join(unknown) or '(none given)'} not among task {cfg.name!r}'s"
+            f" subsets ({', '.join(cfg.subsets)})"
+        )
+    kept = [s for s in cfg.subsets if s in set(wanted)]
+    # The raw mapping keys the reference cache, so it must say the narrowed subsets too.
+    return dataclasses.replace(cfg, subsets=kept, raw={**cfg.raw, "subsets": kept})
 
 
 # --- scoring a join ----------------------------------------------------------------------------
@@ -519,14 +588,14 @@ def check_joined(joined: Joined, *, allow_disagreements: bool = False) -> None:
     if problems:
         raise JoinError(
             f"{joined.source}: cannot be scored against dataset {joined.reference.spec!r}:\n  "
-            + "\n  ".join(problems)
+            + "\n  ".join(problems.lines())
         )
 
 
 def score_joined(
     joined: Joined,
     *,
-    invalid: str = "wrong",
+    invalid: str = INVALID_DEFAULT,
     bootstrap: int = 0,
     seed: int = 0,
     strict: bool = True,
@@ -557,6 +626,7 @@ def score_path(
     dataset: str | None = None,
     task: Any | None = None,
     *,
+    subsets: Sequence[str] | None = None,
     invalid: str | None = None,
     bootstrap: int = 0,
     seed: int = 0,
@@ -564,9 +634,10 @@ def score_path(
     """``failbench score``: a run directory or predictions file joined to its dataset
     (:func:`join_path`) and scored (:func:`score_joined`). ``invalid`` defaults to the run's own
     task setting (``metric.invalid`` in ``config.json``), so the score matches the run's
-    ``results.json``; "wrong" for a predictions file outside a run directory."""
+    ``results.json``; "wrong" for a predictions file outside a run directory. ``subsets``
+    narrows the task (:func:`join_path`)."""
     file = resolve_predictions_path(predictions)
-    joined = join_path(file, dataset=dataset, task=task)
+    joined = join_path(file, dataset=dataset, task=task, subsets=subsets)
     if invalid is None:
         invalid = invalid_policy(read_run_config(file.parent, missing_ok=True))
     return score_joined(joined, invalid=invalid, bootstrap=bootstrap, seed=seed), joined

@@ -33,13 +33,8 @@ from typing import Any
 from ..atomic import NotOwnFile
 from .dataset import RunError, in_shard
 from .join import JoinError, check_joined, join_path
-from .predictions import (
-    PREDICTIONS_FILE,
-    PredictionRecord,
-    first_seen,
-    iter_numbered,
-    write_predictions,
-)
+from .prediction_lines import first_seen
+from .predictions import PREDICTIONS_FILE, PredictionRecord, iter_numbered, write_predictions
 from .runconfig import CONFIG_FILE, RunConfig, config_differences, read_run_config, write_config
 from .rundir import (
     RunFolder,
@@ -180,8 +175,9 @@ def _merge_locked(dirs: list[Path], out: Path, kind: MergeKind, folder: RunFolde
     owner: dict[str, Path] = {}
     for d, cfg in shards:
         shard = cfg.shard
+        parser = cfg.parser()
         first_line: dict[str, int] = {}
-        for line, r in iter_numbered(d / PREDICTIONS_FILE):
+        for line, r in iter_numbered(d / PREDICTIONS_FILE, parser=parser):
             if shard is not None and not in_shard(r.sample_id, shard):
                 raise RunError(
                     f"merge: {d / PREDICTIONS_FILE}:{line}: {kind.items} {r.sample_id!r} is not"

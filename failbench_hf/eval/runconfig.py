@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..atomic import read_own_file, write_json_atomic
+from ..scoring import INVALID_DEFAULT
 from ..version import __version__
 from .dataset import DatasetHandle, RunError
+from .prediction_lines import Parser, run_parser
 from .predictions import PREDICTIONS_FILE
 from .secrets import drop_secrets
 from .tasks import DetectorConfig, TaskConfig
@@ -80,7 +82,14 @@ class RunConfig:
     def invalid_policy(self) -> str:
         """The task's ``metric.invalid`` ("wrong" or "exclude")."""
         metric = (self.task.get("config") or {}).get("metric", "failbench_ba")
-        return metric.get("invalid", "wrong") if isinstance(metric, Mapping) else "wrong"
+        policy = metric.get("invalid") if isinstance(metric, Mapping) else None
+        return policy or INVALID_DEFAULT
+
+    def parser(self) -> Parser | None:
+        """The parser the run's task and detector name (:func:`.prediction_lines.run_parser`):
+        every prediction of the run must follow from its ``raw_output`` by it. None for an
+        ensemble (no detector config: its predictions are votes)."""
+        return run_parser(self.to_json())
 
     def compat_key(self) -> dict[str, Any]:
         """The parts two runs must share to write into the same predictions."""
@@ -210,8 +219,8 @@ def ensemble_config(
 
 
 def invalid_policy(config: RunConfig | None) -> str:
-    """The task's ``metric.invalid`` of a run (``"wrong"`` for no config)."""
-    return config.invalid_policy if config is not None else "wrong"
+    """The task's ``metric.invalid`` of a run (the scoring default for no config)."""
+    return config.invalid_policy if config is not None else INVALID_DEFAULT
 
 
 def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
@@ -273,6 +282,8 @@ def read_run_config(run: str | Path, *, missing_ok: bool = False) -> RunConfig |
         data = json.loads(read_own_file(path).decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise RunError(f"{path}: not a run config (not valid JSON: {exc})") from exc
+    except RecursionError:  # JSON nested thousands deep: Python's decoder recurses per level
+        raise RunError(f"{path}: not a run config (nested too deeply)") from None
     except OSError as exc:
         raise RunError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
     return RunConfig.from_json(data, path)

@@ -38,7 +38,7 @@ from typing import Any
 
 import PIL.Image
 
-from ..scoring import INVALID, mean_over_subsets, score
+from ..scoring import INVALID, SUMMARY_KEYS, mean_over_subsets, score
 from .media import CACHE_SUBDIR, HarnessError
 
 log = logging.getLogger(__name__)
@@ -335,7 +335,7 @@ def process_results(doc: Mapping[str, Any], results: Sequence[Any]) -> dict[str,
 
 
 _SUBSET_KEYS = ("ba", "failure_recall", "success_recall")
-POOLED_KEYS = ("micro_ba", "macro_ba", "macro_ba_real", "macro_ba_sim", "n_invalid")
+POOLED_KEYS = (*SUMMARY_KEYS, "n_invalid")
 
 
 def process_results_pooled(doc: Mapping[str, Any], results: Sequence[Any]) -> dict[str, dict]:
@@ -348,7 +348,7 @@ def process_results_pooled(doc: Mapping[str, Any], results: Sequence[Any]) -> di
 
 def _invalid_policy() -> str:
     """The task's ``metric.invalid``: an unparseable answer counts as wrong, or is left out."""
-    return solver().task.metric.get("invalid", "wrong")
+    return solver().task.metric["invalid"]
 
 
 def _score(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:

@@ -73,7 +73,7 @@ class JudgedMerge(MergeKind):
         for d, cfg in shards:
             data = open_dataset(cfg.dataset_location, task)
             rows = [i for i, sid in enumerate(data.sample_ids) if in_shard(sid, cfg.shard)]
-            check_records(d, data, rows, f"judged shard {cfg.shard}")
+            check_records(d, data, rows, f"judged shard {cfg.shard}", cfg.parser())
             self.handles.append(data)
 
     def finish(
