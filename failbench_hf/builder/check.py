@@ -44,11 +44,11 @@ from .pipeline import (
     BuildPlan,
     RegistryCountError,
     SubsetSelection,
-    _rule,
-    _source_revisions,
     check_pool,
     check_registry,
     drop_overlap,
+    sampling_rule,
+    source_revisions,
 )
 from .sampling import ShortfallError, apply_rule
 
@@ -169,7 +169,7 @@ def _read(name: str, root: Path, report: SourceReport, progress: bool) -> list[C
 def _draw(name: str, pool: list[Candidate], report: SourceReport) -> None:
     """Run the paper's rule (seed 0, no exclusions) and compare the draw with the registry."""
     try:
-        rule = _rule(name)
+        rule = sampling_rule(name)
     except ModuleNotFoundError as exc:
         report.not_drawable = str(exc)
         return
@@ -243,7 +243,7 @@ def check_sources(
     for name, pool in pools.items():
         _draw(name, pool, reports[name])
     for name in names:
-        reports[name].fetched = _source_revisions(root, [name])
+        reports[name].fetched = source_revisions(root, [name])
     return [reports[n] for n in names]
 
 

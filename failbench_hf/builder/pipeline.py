@@ -152,7 +152,7 @@ class BuildResult:
 def _stratum_fn(name: str, *, required: bool) -> Callable[[Candidate], str]:
     """The rule's stratum function; without a rule (whole-pool mode only), the label."""
     try:
-        rule = _rule(name)
+        rule = sampling_rule(name)
     except ModuleNotFoundError:
         if required:
             raise
@@ -160,7 +160,7 @@ def _stratum_fn(name: str, *, required: bool) -> Callable[[Candidate], str]:
     return rule.stratum
 
 
-def _rule(name: str) -> SamplingRule:
+def sampling_rule(name: str) -> SamplingRule:
     from .rules import rule_for
 
     try:
@@ -391,7 +391,7 @@ def plan_build(
             chosen = [c for c in pool if c.source_key not in excluded]
         else:
             try:
-                chosen = apply_rule(_rule(name), pool, seed, own_excl)
+                chosen = apply_rule(sampling_rule(name), pool, seed, own_excl)
             except (ShortfallError, ValueError) as exc:
                 # ValueError: a rule refusing a pool that does not fit it (phail's "more
                 # successes than the paper's pool"), reported like a shortfall, not a traceback.
@@ -420,7 +420,7 @@ def plan_build(
         exclude=tuple(exclude_used),
         subsets=selections,
         from_manifest=manifest is not None,
-        source_revisions=_source_revisions(root, names),
+        source_revisions=source_revisions(root, names),
         fixtures=_fixture_sources(root, names),
     )
     if not whole_pool:
@@ -439,7 +439,7 @@ def _fixture_sources(root: Path, names: Sequence[str]) -> dict[str, str]:
     return {name: marked[name] for name in names if name in marked}
 
 
-def _source_revisions(root: Path, names: Sequence[str]) -> dict[str, str]:
+def source_revisions(root: Path, names: Sequence[str]) -> dict[str, str]:
     """The fetched commit of each Hub repo of the subsets built, from ``ROOT/sources.lock.json``."""
     from ..sources.fetch import FetchError, read_lock
 

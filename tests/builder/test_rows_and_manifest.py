@@ -382,7 +382,7 @@ def test_a_rule_refusing_its_pool_is_a_build_error_naming_the_subset(tmp_path, m
     rule = SamplingRule("phail", "test rule", refuse, lambda c: "s")
     (tmp_path / "phail").mkdir()
     monkeypatch.setattr(builder, "read_pool", lambda name, root: [])
-    monkeypatch.setattr(builder, "_rule", lambda name: rule)
+    monkeypatch.setattr(builder, "sampling_rule", lambda name: rule)
     with pytest.raises(BuildError, match=r"(?s)31 successes.*pool: 0 eligible candidates under"):
         builder.plan_build(tmp_path, "phail", progress=False)
 
