@@ -14,22 +14,25 @@ measured on FailBench (:mod:`.correction`).
 
 From Python::
 
+    from failbench_hf.eval.runner import RunOptions
     from failbench_hf.judge import JudgeOptions, judge
-    result = judge(JudgeOptions(inputs=["path/to/lerobot_dataset"], detector="gpt-4o",
-                                out="runs/judged", calibrate_on="runs/gpt-4o-failbench",
+    result = judge(JudgeOptions(inputs=["path/to/lerobot_dataset"],
+                                run=RunOptions(task="failbench", detector="gpt-4o",
+                                               out="runs/judged"),
+                                calibrate_on="runs/gpt-4o-failbench",
                                 subsets=["phail", "roboarena"]))
     result.summary["by_policy"]
 """
 
 from __future__ import annotations
 
-import json
 import sys
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+from ..eval.rundir import JUDGE_SUMMARY, read_run_json, refuse_foreign_out
 from .correction import (
     DEFAULT_BOOTSTRAP,
     Calibration,
@@ -38,8 +41,11 @@ from .correction import (
     judged_protocol,
 )
 from .inputs import USER_SUBSET, Episode, JudgeInputError, parse_camera_map
-from .summary import SUMMARY_FILE, summarize
+from .summary import summarize
 from .task import is_judged_run, judged_task
+
+if TYPE_CHECKING:  # the loop is imported when a run starts, not by readers of finished runs
+    from ..eval.runner import RunOptions
 
 __all__ = [
     "USER_SUBSET",
@@ -56,13 +62,13 @@ __all__ = [
 
 @dataclass
 class JudgeOptions:
-    """One ``failbench judge`` invocation (the CLI's options, by the same names)."""
+    """One ``failbench judge`` invocation: the run's options as ``failbench eval`` takes them
+    (:class:`~failbench_hf.eval.runner.RunOptions`: task, detector, out, model_args, limit,
+    shard, concurrency, prefetch, progress; its ``dataset`` and ``finish`` are the judge's
+    own), and the judge's (the CLI's options, by the same names)."""
 
     inputs: Sequence[str]
-    detector: Any
-    out: str | Path
-    task: Any = "failbench"
-    model_args: dict[str, Any] = field(default_factory=dict)
+    run: RunOptions
     cameras: Sequence[str] = ()
     policy: str | None = None
     policy_column: str | None = None
@@ -75,15 +81,6 @@ class JudgeOptions:
     calibrate_on: str | Sequence[str] | None = None
     subsets: Sequence[str] | None = None
     bootstrap: int = DEFAULT_BOOTSTRAP
-    limit: int | None = None
-    shard: tuple[int, int] | None = None
-    concurrency: int | None = None
-    prefetch_depth: int | None = None
-    prefetch_workers: int = 2
-    prefetch_mb: float | None = 1024
-    progress: bool = True
-    print_table: bool = True
-    backend_factory: Callable[..., Any] | None = None
 
 
 @dataclass
@@ -95,8 +92,7 @@ class JudgeResult:
 
     @property
     def summary(self) -> dict[str, Any]:
-        path = Path(self.run.out) / SUMMARY_FILE
-        return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else {}
+        return read_run_json(Path(self.run.out), JUDGE_SUMMARY) or {}
 
 
 def read_episodes(
@@ -177,7 +173,7 @@ def read_episodes(
 
 
 def judge(opts: JudgeOptions) -> JudgeResult:
-    """Judge the episodes of ``opts.inputs`` with ``opts.detector`` into ``opts.out``.
+    """Judge the episodes of ``opts.inputs`` with ``opts.run.detector`` into ``opts.run.out``.
 
     Everything that can refuse the run is settled before a request: the task, the calibration
     run and subsets, every episode's cameras and videos; the runner then checks the run folder
@@ -186,16 +182,24 @@ def judge(opts: JudgeOptions) -> JudgeResult:
     from tqdm.auto import tqdm
 
     from ..eval.dataset import in_shard, shard_from_env
-    from ..eval.runner import RunOptions, run_eval
+    from ..eval.runner import run_eval
     from ..eval.tasks import TaskConfig, load_task
     from ..resources import cache_root
     from .episodes import episode_rows, folder_key, origin_key, reference_roots, write_dataset
 
-    task = opts.task if isinstance(opts.task, TaskConfig) else load_task(opts.task)
+    run = opts.run
+    if run.dataset is not None or run.finish is not None:
+        raise JudgeInputError(
+            "the judge sets the run's dataset and finish step itself; leave them unset"
+        )
+    # Before anything is read: a run folder holds the run's own files only (not the user's
+    # table, not a LeRobot dataset, not a judge.txt of their own).
+    refuse_foreign_out(run.out, opts.inputs)
+    task = run.task if isinstance(run.task, TaskConfig) else load_task(run.task)
     calibration = None
     if opts.calibrate_on:
         calibration = calibration_from_runs(
-            opts.calibrate_on, opts.subsets, judged_protocol(task, opts.detector, opts.model_args)
+            opts.calibrate_on, opts.subsets, judged_protocol(task, run.detector, run.model_args)
         )
     elif opts.subsets:
         raise CalibrationError("--subsets names the calibration subsets: give --calibrate-on RUN")
@@ -215,7 +219,7 @@ def judge(opts: JudgeOptions) -> JudgeResult:
 
     check_unique(episodes)
     # Each shard (or rank) writes its own episodes only; the runner selects the same ones.
-    shard = opts.shard or shard_from_env()
+    shard = run.shard or shard_from_env()
     if not any(in_shard(e.episode_id, shard) for e in episodes):
         raise JudgeInputError(f"shard {shard}: none of the {len(episodes)} episodes falls in it")
 
@@ -225,12 +229,12 @@ def judge(opts: JudgeOptions) -> JudgeResult:
             total=len(episodes),
             unit="episode",
             desc="index episodes",
-            disable=not opts.progress,
+            disable=not run.progress,
         )
 
     # Every episode's row (its references' frame counts and digests, demuxed, not decoded):
     # the whole input's key is what the shards of one run share.
-    rows = episode_rows(episodes, cameras, bar if opts.progress else None)
+    rows = episode_rows(episodes, cameras, bar if run.progress else None)
     mine = [r for r in rows if in_shard(r["sample_id"], shard)]
     folder = write_dataset(
         mine,
@@ -245,7 +249,7 @@ def judge(opts: JudgeOptions) -> JudgeResult:
 
     def finish(out: Path, records: list, data: Any) -> str:
         n = len(data.sample_ids)
-        expected = n if opts.limit is None else min(n, max(0, opts.limit))
+        expected = n if run.limit is None else min(n, max(0, run.limit))
         head = title
         if len(records) < expected:
             # As `failbench eval` heads a run short of its selection: the rates cover only
@@ -264,22 +268,13 @@ def judge(opts: JudgeOptions) -> JudgeResult:
         return text
 
     summary = run_eval(
-        RunOptions(
+        replace(
+            run,
             task=judged_task(task),
-            detector=opts.detector,
-            out=Path(opts.out),
-            model_args=dict(opts.model_args),
+            model_args=dict(run.model_args),
             dataset=str(folder),
-            limit=opts.limit,
-            shard=opts.shard,
-            concurrency=opts.concurrency,
-            prefetch_depth=opts.prefetch_depth,
-            prefetch_workers=opts.prefetch_workers,
-            prefetch_mb=opts.prefetch_mb,
-            progress=opts.progress,
-            print_table=opts.print_table,
-            backend_factory=opts.backend_factory,
             finish=finish,
+            merge_command="failbench judge --merge",
             reference_roots=reference_roots(episodes),
         )
     )

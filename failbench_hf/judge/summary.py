@@ -1,6 +1,7 @@
 """What a judged run tells the user: a table per episode, a summary per policy and per task.
 
-Files (this module owns them; the runner owns config.json, predictions.jsonl, failures.jsonl):
+Files (this module computes them; :mod:`failbench_hf.eval.rundir`, the run folder's owner,
+writes and reads them, as it does config.json, predictions.jsonl and failures.jsonl):
 
     RUN/episodes.parquet, RUN/episodes.jsonl   one row per judged episode: episode_id, policy,
                                                task, instruction, verdict, raw answer,
@@ -25,18 +26,23 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ..atomic import write_json_atomic, write_text_atomic
+from ..eval.rundir import (
+    EPISODES_JSONL,
+    EPISODES_PARQUET,
+    JUDGE_PLOT,
+    JUDGE_SUMMARY,
+    JUDGE_TEXT,
+    read_run_file,
+    read_run_json,
+    write_run_file,
+    write_run_json,
+)
 from .correction import DEFAULT_BOOTSTRAP, Calibration
 from .estimates import estimate
 from .plot import rates_svg
 from .render import render
 from .task import episode_of
 
-EPISODES_PARQUET = "episodes.parquet"
-EPISODES_JSONL = "episodes.jsonl"
-SUMMARY_FILE = "judge.json"
-SUMMARY_TEXT = "judge.txt"
-SUMMARY_PLOT = "judge.svg"
 VERDICTS = {1: "success", 0: "failure", -1: "invalid"}
 
 
@@ -78,17 +84,16 @@ def episode_table(records: Sequence[Any], data: Any) -> list[dict[str, Any]]:
 
 
 def write_episode_table(out: Path, rows: Sequence[Mapping[str, Any]]) -> None:
-    """``episodes.jsonl`` and ``episodes.parquet``, each written atomically."""
+    """``episodes.jsonl`` and ``episodes.parquet``, each written whole by the run folder's
+    owner (a mkstemp-named temporary file renamed over the name: never through a link)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    write_text_atomic(
-        out / EPISODES_JSONL,
-        "".join(json.dumps(r, ensure_ascii=False, sort_keys=True) + "\n" for r in rows),
-    )
-    tmp = out / f".{EPISODES_PARQUET}.tmp"
-    pq.write_table(pa.Table.from_pylist(list(rows)), tmp)
-    tmp.replace(out / EPISODES_PARQUET)
+    text = "".join(json.dumps(r, ensure_ascii=False, sort_keys=True) + "\n" for r in rows)
+    write_run_file(out, EPISODES_JSONL, text.encode("utf-8"))
+    buffer = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pylist(list(rows)), buffer)
+    write_run_file(out, EPISODES_PARQUET, buffer.getvalue().to_pybytes())
 
 
 def summarize(
@@ -111,28 +116,28 @@ def summarize(
         "n_pending": max(0, (n_expected or len(rows)) - len(rows)),
         **estimate(rows, calibration, bootstrap=bootstrap, seed=seed),
     }
-    write_json_atomic(out / SUMMARY_FILE, summary)
-    write_text_atomic(out / SUMMARY_PLOT, rates_svg(summary, title=str(out.name)))
+    write_run_json(out, JUDGE_SUMMARY, summary)
+    write_run_file(out, JUDGE_PLOT, rates_svg(summary, title=str(out.name)).encode("utf-8"))
     text = render(summary, title)
     text += (
         f"\n\nepisodes: {out / EPISODES_PARQUET} (and {EPISODES_JSONL}); summary:"
-        f" {out / SUMMARY_FILE}; plot: {out / SUMMARY_PLOT}"
+        f" {out / JUDGE_SUMMARY}; plot: {out / JUDGE_PLOT}"
     )
-    write_text_atomic(out / SUMMARY_TEXT, text + "\n")
+    write_run_file(out, JUDGE_TEXT, (text + "\n").encode("utf-8"))
     return text
 
 
 def read_summary(run: str | Path) -> dict[str, Any] | None:
-    """``RUN/judge.json`` as :func:`summarize` wrote it, or None when the run has none yet (a
-    judged run not summarized: interrupted before its first summary). A file that is not that
-    summary is a ValueError naming it."""
-    path = Path(run) / SUMMARY_FILE
-    if not path.is_file():
-        return None
+    """``RUN/judge.json`` as :func:`summarize` wrote it (read by the run folder's owner), or
+    None when the run has none yet (a judged run not summarized: interrupted before its first
+    summary). A file that is not that summary is a ValueError naming it."""
+    path = Path(run) / JUDGE_SUMMARY
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        summary = read_run_json(Path(run), JUDGE_SUMMARY)
+    except (OSError, ValueError) as exc:
         raise ValueError(f"{path}: not a judged run's summary ({exc})") from exc
+    if summary is None:
+        return None
     if not isinstance(summary, dict) or not {"by_policy", "by_task", "overall"} <= set(summary):
         raise ValueError(f"{path}: not a judged run's summary (by_policy, by_task, overall)")
     return summary
@@ -140,8 +145,9 @@ def read_summary(run: str | Path) -> dict[str, Any] | None:
 
 def summary_text(run: str | Path) -> str:
     """``RUN/judge.txt`` (empty when the run has none yet)."""
-    path = Path(run) / SUMMARY_TEXT
     try:
-        return path.read_text(encoding="utf-8") if path.is_file() else ""
+        return read_run_file(Path(run), JUDGE_TEXT).decode("utf-8")
+    except FileNotFoundError:
+        return ""
     except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: cannot be read ({exc})") from exc
+        raise ValueError(f"{Path(run) / JUDGE_TEXT}: cannot be read ({exc})") from exc

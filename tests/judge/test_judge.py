@@ -12,6 +12,7 @@ from killresume import failbench, kill_then_resume
 
 from failbench_hf.cli import main
 from failbench_hf.eval.predictions import read_predictions
+from failbench_hf.eval.runner import RunOptions
 from failbench_hf.judge import JudgeInputError, JudgeOptions, judge
 from failbench_hf.media.reference import VideoRange, read_range
 
@@ -32,11 +33,14 @@ def test_lerobot_dataset_written_by_lerobot(judge_env):
     result = judge(
         JudgeOptions(
             inputs=[str(ds / "policy_a"), str(ds / "policy_b")],
-            detector="always-success",
-            out=out,
+            run=RunOptions(
+                task="failbench",
+                detector="always-success",
+                out=out,
+                progress=False,
+                print_table=False,
+            ),
             label_column="next.success",
-            progress=False,
-            print_table=False,
             bootstrap=200,
         )
     )

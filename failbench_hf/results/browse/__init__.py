@@ -7,7 +7,7 @@
 * :mod:`.pages`: the HTML of the index and of each sample's page.
 """
 
-from .folder import MARKER, BrowseResult, build_browser
+from .folder import BrowseResult, build_browser
 from .runs import BrowseError, Filter, parse_filter
 
-__all__ = ["MARKER", "BrowseError", "BrowseResult", "Filter", "build_browser", "parse_filter"]
+__all__ = ["BrowseError", "BrowseResult", "Filter", "build_browser", "parse_filter"]
