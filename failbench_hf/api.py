@@ -59,14 +59,26 @@ def judge_episodes(
 ) -> JudgeResult:
     """Run ``detector`` on your episodes (LeRobot datasets or tables) into ``out`` and estimate
     each policy's success rate, corrected by the detector's error measured on FailBench
-    (``calibrate_on``). ``options``: the fields of :class:`~failbench_hf.judge.JudgeOptions`."""
+    (``calibrate_on``). ``options``: the fields of :class:`~failbench_hf.judge.JudgeOptions`
+    and of the run's :class:`~failbench_hf.eval.runner.RunOptions` (``task``, default
+    ``failbench``; ``model_args``, ``limit``, ``shard``, ``progress``, ...), each to its own."""
+    import dataclasses
+
+    from .eval.runner import RunOptions
     from .judge import JudgeOptions, judge
     from .named_datasets import register
 
     register()
     paths = [inputs] if isinstance(inputs, str | Path) else list(inputs)
+    run_fields = {f.name for f in dataclasses.fields(RunOptions)}
+    run = {k: options.pop(k) for k in list(options) if k in run_fields}
+    run.setdefault("task", "failbench")
     return judge(
-        JudgeOptions(inputs=[str(p) for p in paths], detector=detector, out=out, **options)
+        JudgeOptions(
+            inputs=[str(p) for p in paths],
+            run=RunOptions(detector=detector, out=Path(out), **run),
+            **options,
+        )
     )
 
 

@@ -35,8 +35,6 @@ import contextlib
 import hashlib
 import json
 import os
-import shutil
-import uuid
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -198,7 +196,9 @@ def prune(root: Path, keep: Path, origin: str, input_key: str) -> list[Path]:
     returns them. The rule: a folder of another format; a folder of the same ``origin``
     whose whole input is not ``input_key`` (the inputs changed since: an older version; the
     shards of the current input share it and are kept); a folder no judge has used for
-    :data:`UNUSED_DAYS` (its marker is touched on each use); a staging folder a day old."""
+    :data:`UNUSED_DAYS` (its marker is touched on each use). Crashed writers' staging folders
+    go by the staged folder's one rule (marker and lock: :meth:`StagedFolder.clean_leftovers`),
+    and a folder is removed by it too (its own files only, never one someone is writing)."""
     import time
 
     now = time.time()
@@ -211,21 +211,23 @@ def prune(root: Path, keep: Path, origin: str, input_key: str) -> list[Path]:
             continue
         marker = child / MARKER
         try:
-            if child.name.startswith(".staging-"):
-                stale = now - child.stat().st_mtime > 86400
-            else:
-                meta = json.loads(marker.read_text(encoding="utf-8"))
-                stale = (
-                    meta.get("format") != _FORMAT
-                    or (meta.get("origin") == origin and meta.get("input") != input_key)
-                    or now - marker.stat().st_mtime > UNUSED_DAYS * 86400
-                )
+            meta = json.loads(marker.read_text(encoding="utf-8"))
+            stale = (
+                meta.get("format") != _FORMAT
+                or (meta.get("origin") == origin and meta.get("input") != input_key)
+                or now - marker.stat().st_mtime > UNUSED_DAYS * 86400
+            )
         except (OSError, ValueError, AttributeError):
             continue  # not a folder of judged episodes, or another process's being written
-        if stale:
-            shutil.rmtree(child, ignore_errors=True)
+        if stale and _staged(child).remove(child):
             removed.append(child)
-    return removed
+    return removed + _staged(keep).clean_leftovers(prefix="")
+
+
+def _staged(target: Path) -> Any:
+    from ..atomic import StagedFolder
+
+    return StagedFolder(target, "judge-episodes", command="failbench judge", flag="episode folder")
 
 
 def write_dataset(
@@ -253,40 +255,39 @@ def write_dataset(
             os.utime(target / MARKER)  # in use: not pruned as unused
         prune(root, target, origin, input_key)
         return target
-    root.mkdir(parents=True, exist_ok=True)
-    staged = root / f".staging-{uuid.uuid4().hex[:8]}"
+    from ..atomic import FolderRefused
+
     # Written with pyarrow under the features' schema (which carries them as datasets reads
     # them back): datasets' from_list would hash every batch to fingerprint it, for nothing.
     schema = features().arrow_schema
+    staging = _staged(target)  # beside the target, marked, locked, swapped in
     try:
-        (staged / "data").mkdir(parents=True)
-        files: list[Path] = []
-        for start in range(0, len(rows), BATCH):
-            path = staged / "data" / f"part-{len(files):05d}.parquet"
-            batch = list(rows[start : start + BATCH])
-            pq.write_table(pa.Table.from_pylist(batch, schema=schema), path)
-            files.append(path)
-        for i, path in enumerate(files):
-            path.rename(path.with_name(f"{split}-{i:05d}-of-{len(files):05d}.parquet"))
-        meta = {
-            "format": _FORMAT,
-            "episodes": len(rows),
-            # The whole input (all shards): shards of one judged run share it.
-            "input": input_key,
-            "origin": origin,
-            # The inputs the user named, inside which the rows' references lie: what
-            # `failbench browse` may read the clips from (recorded_roots).
-            "roots": [str(Path(r).resolve()) for r in roots],
-        }
-        (staged / MARKER).write_text(json.dumps(meta), encoding="utf-8")
-        try:
-            staged.rename(target)
-        except OSError:
-            if not (target / MARKER).is_file():  # not another process's copy
-                raise
-    finally:
-        with contextlib.suppress(OSError):
-            shutil.rmtree(staged)
+        with staging:
+            staged = staging.path
+            (staged / "data").mkdir(parents=True)
+            files: list[Path] = []
+            for start in range(0, len(rows), BATCH):
+                path = staged / "data" / f"part-{len(files):05d}.parquet"
+                batch = list(rows[start : start + BATCH])
+                pq.write_table(pa.Table.from_pylist(batch, schema=schema), path)
+                files.append(path)
+            for i, path in enumerate(files):
+                path.rename(path.with_name(f"{split}-{i:05d}-of-{len(files):05d}.parquet"))
+            meta = {
+                "format": _FORMAT,
+                "episodes": len(rows),
+                # The whole input (all shards): shards of one judged run share it.
+                "input": input_key,
+                "origin": origin,
+                # The inputs the user named, inside which the rows' references lie: what
+                # `failbench browse` may read the clips from (recorded_roots).
+                "roots": [str(Path(r).resolve()) for r in roots],
+            }
+            (staged / MARKER).write_text(json.dumps(meta), encoding="utf-8")
+            # Another process made the same folder meanwhile: its copy is kept, ours dropped.
+            staging.commit(keep_existing=True)
+    except FolderRefused as exc:  # a folder in the cache that no judge wrote
+        raise JudgeInputError(f"{exc} (in the cache: remove it)") from None
     prune(root, target, origin, input_key)
     return target
 

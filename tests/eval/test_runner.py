@@ -132,15 +132,21 @@ def test_a_run_that_stopped_before_any_answer_takes_corrected_settings(tiny_data
         run(tiny_dataset, out, backend_factory=broken)
     # A run that cannot start leaves nothing behind: no config, no empty files, no folders.
     assert not (tmp_path / "runs").exists()
-    # An existing folder is left as it was found, the user's files in it untouched.
+    # A folder holding the user's files is not a run folder: refused before anything is read,
+    # the files untouched.
     out.mkdir(parents=True)
     (out / "notes.txt").write_text("mine")
-    with pytest.raises(BackendError):
+    with pytest.raises(RunError, match="holds notes.txt, which no run wrote"):
         run(tiny_dataset, out, backend_factory=broken)
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    (out / "notes.txt").unlink()
+    # An existing folder is left as it was found.
+    with pytest.raises(BackendError):
+        run(tiny_dataset, out, backend_factory=broken)
+    assert list(out.iterdir()) == []
     with pytest.raises(RunError, match="no sample selected"):
         run(tiny_dataset, out, limit=0)
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    assert list(out.iterdir()) == []
     # Nothing was answered, so a rerun with another setting is not "mixing" anything.
     s = run(tiny_dataset, out, detector="always-failure", model_args={"seed": 3})
     assert s.pending == 0 and len(ids(out)) == 7
@@ -256,7 +262,7 @@ def test_config_drops_secrets_from_the_task_too(tiny_dataset):
     import dataclasses
 
     from failbench_hf.eval.dataset import open_dataset
-    from failbench_hf.eval.rundir import run_config
+    from failbench_hf.eval.runconfig import run_config
     from failbench_hf.eval.tasks import load_detector, load_task
 
     task = load_task("failbench_localize_crop")
@@ -265,8 +271,8 @@ def test_config_drops_secrets_from_the_task_too(tiny_dataset):
     task = dataclasses.replace(task, raw=raw)
     data = open_dataset(str(tiny_dataset), task)
     config = run_config(task, load_detector("always-failure"), data, None)
-    assert "sk-task-secret" not in json.dumps(config)
-    assert config["task"]["config"]["transforms"][0]["localizer"] == "gemini-3-flash"
+    assert "sk-task-secret" not in json.dumps(config.to_json())
+    assert config.task["config"]["transforms"][0]["localizer"] == "gemini-3-flash"
 
 
 # --- shards and merge ---------------------------------------------------------------------------
