@@ -270,3 +270,24 @@ def test_init_parameters_read_a_forwarded_kwargs_through_to_the_base() -> None:
         "POSITIONAL_OR_KEYWORD",
         "VAR_KEYWORD",
     ]
+
+
+def test_the_spliced_body_is_the_body_serialised_with_its_data_urls() -> None:
+    """encode_body splices the data URLs into the serialised body (issue 27): the bytes are the
+    client's own serialisation of the body with the URLs in place, whatever the text holds."""
+    from openai._utils._json import openapi_dumps
+
+    from failbench_hf.eval.backends.common import data_url, data_url_bytes
+    from failbench_hf.eval.backends.openai_backend import _slot, encode_body
+
+    urls = [data_url(b"\x00\xff" * n, "image/jpeg") for n in (1, 7, 300)]
+    text = 'a NUL \x00, a quote ", é, 中文 and a slot-like "\\u0000-1\\u0000"'
+    body = {"messages": [{"role": "user", "content": [{"type": "text", "text": text}]}]}
+    slotted = {"messages": [{"role": "user", "content": [
+        {"type": "text", "text": text}, *({"image_url": {"url": _slot(k)}} for k in range(3))]}]}  # fmt: skip
+    full = {"messages": [{"role": "user", "content": [
+        {"type": "text", "text": text}, *({"image_url": {"url": u}} for u in urls)]}]}  # fmt: skip
+    media = [data_url_bytes(b"\x00\xff" * n, "image/jpeg") for n in (1, 7, 300)]
+    assert [m.decode() for m in media] == urls
+    assert encode_body(slotted, media) == openapi_dumps(full)
+    assert encode_body(body) == openapi_dumps(body)

@@ -173,7 +173,12 @@ def encode_image(image: Image.Image, fmt: str = "jpeg", quality: int = 90) -> tu
 
 def data_url(payload: bytes, mime: str) -> str:
     """A ``data:`` URL holding ``payload`` base64-encoded."""
-    return f"data:{mime};base64,{base64.b64encode(payload).decode('ascii')}"
+    return data_url_bytes(payload, mime).decode("ascii")
+
+
+def data_url_bytes(payload: bytes, mime: str) -> bytes:
+    """:func:`data_url` as ASCII bytes, for a body spliced together without a str copy."""
+    return b"data:%s;base64,%s" % (mime.encode("ascii"), base64.b64encode(payload))
 
 
 def normalize_generation(request: ModelRequest) -> dict[str, Any]:

@@ -22,7 +22,9 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Coroutine, Mapping
+import re
+import secrets
+from collections.abc import Coroutine, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
@@ -33,6 +35,7 @@ from .common import (
     as_int,
     check_base_url,
     data_url,
+    data_url_bytes,
     encode_image,
     iter_messages,
     mask_url_credentials,
@@ -92,6 +95,7 @@ def to_openai_messages(
     image_detail: str | None = None,
     send_video_as: str = "frames",
     video_url_scheme: str = "data",
+    media: list[bytes] | None = None,
 ) -> list[dict[str, Any]]:
     """The request's messages as OpenAI chat-completions messages (a pure function).
 
@@ -99,11 +103,17 @@ def to_openai_messages(
     part per frame (``send_video_as="frames"``), or one ``video_url`` part pointing at its
     ``.mp4`` (``"video_url"``), as a ``data:`` URL or a ``file://`` URL (``video_url_scheme``;
     ``file`` needs a server on the same machine started with ``--allowed-local-media-path``).
+    With ``media``, each image's data URL is appended to it as bytes and the part holds a slot
+    in its place, for :func:`encode_body` to splice in.
     """
 
     def image_part(image: Any) -> dict[str, Any]:
         payload, mime = encode_image(image, image_format, jpeg_quality)
-        url: dict[str, Any] = {"url": data_url(payload, mime)}
+        if media is None:
+            url: dict[str, Any] = {"url": data_url(payload, mime)}
+        else:
+            media.append(data_url_bytes(payload, mime))
+            url = {"url": _slot(len(media) - 1)}
         if image_detail:
             url["detail"] = image_detail
         return {"type": "image_url", "image_url": url}
@@ -252,14 +262,16 @@ class OpenAIBackend(ApiBackend):
 
     def _prepare(self, request: ModelRequest) -> bytes:
         """The request body as the bytes every attempt posts (:func:`encode_body`)."""
-        body = self._body(request)
+        media: list[bytes] = []
+        body = self._body(request, media)
         try:
-            return encode_body(body)
+            return encode_body(body, media)
         except (TypeError, ValueError) as exc:  # a NaN setting, a YAML date in extra_body
             raise request_error(request, f"the request body is not valid JSON: {exc}") from None
 
-    def _body(self, request: ModelRequest) -> dict[str, Any]:
-        """The chat-completions body: messages, decoding settings and extra fields."""
+    def _body(self, request: ModelRequest, media: list[bytes] | None = None) -> dict[str, Any]:
+        """The chat-completions body: messages, decoding settings and extra fields (images as
+        slots of ``media`` when it is given, :func:`to_openai_messages`)."""
         generation = normalize_generation(request)
         reject_beams(request, generation, "openai")
         messages = to_openai_messages(
@@ -269,6 +281,7 @@ class OpenAIBackend(ApiBackend):
             image_detail=self.image_detail,
             send_video_as=self.send_video_as,
             video_url_scheme=self.video_url_scheme,
+            media=media,
         )
         body: dict[str, Any] = {"model": self.model, "messages": messages}
         extra = dict(self.extra_body)
@@ -392,10 +405,31 @@ class OpenAIBackend(ApiBackend):
         return f"curl{auth} {url}/models"
 
 
-def encode_body(body: Mapping[str, Any]) -> bytes:
+def encode_body(body: Mapping[str, Any], media: Sequence[bytes] = ()) -> bytes:
     """``body`` as JSON bytes, spelled as the openai client writes a JSON body (UTF-8, no
-    ASCII escapes, no spaces, NaN refused), so posting these bytes sends what ``body=`` would."""
-    return json.dumps(body, ensure_ascii=False, separators=(",", ":"), allow_nan=False).encode()
+    ASCII escapes, no spaces, NaN refused), so posting these bytes sends what ``body=`` would.
+
+    ``media``: the data URLs whose slots (:func:`_slot`) the body holds, spliced into the
+    serialised body as they are. A data URL is ASCII that JSON writes unescaped, so the bytes
+    are the same as serialising the body with the URLs in place, without the encoder scanning
+    every base64 character and the copies of each URL as a str (issue 27: about a third of the
+    JPEG encoding's own cost).
+    """
+    text = json.dumps(body, ensure_ascii=False, separators=(",", ":"), allow_nan=False).encode()
+    if not media:
+        return text
+    return _SLOT.sub(lambda m: b'"' + media[int(m[1])] + b'"', text)
+
+
+#: A slot's mark: a NUL (which JSON escapes, so no literal text can spell the escaped form by
+#: accident) and a token drawn per process.
+_TOKEN = secrets.token_hex(8)
+_SLOT = re.compile(rb'"\\u0000' + _TOKEN.encode() + rb'-([0-9]+)\\u0000"')
+
+
+def _slot(k: int) -> str:
+    """The placeholder string of ``media[k]`` in a body (:func:`encode_body`)."""
+    return f"\x00{_TOKEN}-{k}\x00"
 
 
 def redact_mapping(value: Any, secrets: list[str | None]) -> Any:
