@@ -14,13 +14,24 @@ Files named in ``Repo.lfs`` are listed as LFS files (``lfs: {oid, size}``, ETag 
 ``Repo.served`` and ``Repo.answer_sha`` make it lie (other bytes than it lists, a ``sha`` that is
 not a commit), for the tests of what ``fetch`` verifies.
 
+Writes, as ``HfApi.create_commit`` makes them (``_commit_api.py``: ``_fetch_upload_modes``,
+``create_commit``), for model, dataset and Space repos:
+
+* ``POST /api/<type>s/<owner>/<name>/preupload/<rev>``: every file ``uploadMode: regular``;
+* ``POST /api/<type>s/<owner>/<name>/commit/<rev>[?create_pr=1]``: the ndjson payload
+  (``header``, base64 ``file``, ``deletedFile``) applied on top of ``rev``; with ``create_pr``
+  the commit goes to a new ``refs/pr/<n>`` (recorded in ``Repo.pulls``) and the answer carries
+  the PR's ``.../discussions/<n>`` URL, as the real Hub's does. LFS uploads are not spoken.
+
 Unknown repos and revisions answer 404 with the ``X-Error-Code`` the real Hub sends
 (``RepoNotFound`` / ``RevisionNotFound`` / ``EntryNotFound``). Every request is logged in
-``requests`` so a test can see which revision was asked for.
+``requests`` (and its ``Authorization`` header in ``authorizations``) so a test can see which
+revision was asked for and which token was sent.
 """
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import json
 import re
@@ -28,11 +39,25 @@ import threading
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from urllib.parse import unquote, urlsplit
+from urllib.parse import parse_qs, unquote, urlsplit
+
+_PREFIX = {"model": "", "dataset": "datasets/", "space": "spaces/"}
 
 
 def git_blob_id(data: bytes) -> str:
     return hashlib.sha1(b"blob %d\0" % len(data) + data).hexdigest()
+
+
+@dataclass
+class PullRequest:
+    """One PR opened by ``create_commit(create_pr=True)``: its title, description, the
+    commit on ``refs/pr/<num>`` and that commit's files."""
+
+    num: int
+    title: str
+    description: str
+    sha: str
+    files: dict[str, bytes]
 
 
 @dataclass
@@ -46,6 +71,8 @@ class Repo:
     # still describes the committed file), and a ``sha`` answered for every revision.
     served: dict[str, bytes] = field(default_factory=dict)
     answer_sha: str | None = None
+    # Pull requests opened through the commit endpoint, in order (number = index + 1).
+    pulls: list[PullRequest] = field(default_factory=list)
 
     def commit(self, files: dict[str, bytes], branch: str = "main", sha: str = "") -> str:
         """Add a commit holding ``files`` and point ``branch`` at it; returns its sha."""
@@ -68,8 +95,10 @@ class FakeHub:
     """``with FakeHub() as hub: hub.repo("owner/name").commit_tree(folder)``; ``hub.endpoint``."""
 
     def __init__(self) -> None:
-        self.repos: dict[str, Repo] = {}
+        self.repos: dict[str, Repo] = {}  # datasets, by owner/name
+        self.other_repos: dict[tuple[str, str], Repo] = {}  # (model | space, owner/name)
         self.requests: list[tuple[str, str]] = []
+        self.authorizations: list[str | None] = []
         hub = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -82,12 +111,22 @@ class FakeHub:
             def do_HEAD(self) -> None:
                 hub._handle(self, body=False)
 
+            def do_POST(self) -> None:
+                hub._handle_post(self)
+
         self._server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.endpoint = f"http://127.0.0.1:{self._server.server_address[1]}"
         self._thread = threading.Thread(target=self._server.serve_forever, daemon=True)
 
-    def repo(self, repo_id: str) -> Repo:
-        return self.repos.setdefault(repo_id, Repo())
+    def repo(self, repo_id: str, repo_type: str = "dataset") -> Repo:
+        if repo_type == "dataset":
+            return self.repos.setdefault(repo_id, Repo())
+        return self.other_repos.setdefault((repo_type, repo_id), Repo())
+
+    def _find(self, repo_type: str, repo_id: str) -> Repo | None:
+        if repo_type == "dataset":
+            return self.repos.get(repo_id)
+        return self.other_repos.get((repo_type, repo_id))
 
     def __enter__(self) -> FakeHub:
         self._thread.start()
@@ -141,6 +180,7 @@ class FakeHub:
         url = urlsplit(h.path)
         path = unquote(url.path)
         self.requests.append((h.command, path))
+        self.authorizations.append(h.headers.get("Authorization"))
         m = re.fullmatch(r"/api/datasets/([^/]+/[^/]+)/(revision|tree)/([^/]+)", path)
         if m:
             repo_id, kind, rev = m.groups()
@@ -179,3 +219,59 @@ class FakeHub:
                 return self._send(h, 206, data[start:], headers, body)
             return self._send(h, 200, data, headers, body)
         self._send(h, 404, b"not found", {"X-Error-Code": "EntryNotFound"}, body)
+
+    # --- writes: preupload and commit ---------------------------------------------------------
+
+    def _handle_post(self, h) -> None:
+        url = urlsplit(h.path)
+        path = unquote(url.path)
+        self.requests.append((h.command, path))
+        self.authorizations.append(h.headers.get("Authorization"))
+        data = h.rfile.read(int(h.headers.get("Content-Length") or 0))
+        m = re.fullmatch(r"/api/(model|dataset|space)s/([^/]+/[^/]+)/(preupload|commit)/(.+)", path)
+        if not m:
+            return self._send(h, 404, b"not found", {"X-Error-Code": "EntryNotFound"})
+        repo_type, repo_id, kind, rev = m.groups()
+        repo = self._find(repo_type, repo_id)
+        if repo is None:
+            return self._error(h, "RepoNotFound", True)
+        parent = repo.refs.get(rev, rev if rev in repo.commits else None)
+        if parent is None:
+            return self._error(h, "RevisionNotFound", True)
+        if kind == "preupload":
+            files = json.loads(data)["files"]
+            answer = {
+                "files": [
+                    {"path": f["path"], "uploadMode": "regular", "shouldIgnore": False}
+                    for f in files
+                ]
+            }
+            body = json.dumps(answer).encode()
+            return self._send(h, 200, body, {"Content-Type": "application/json"})
+        files = dict(repo.commits[parent])
+        header: dict = {}
+        for line in data.splitlines():
+            item = json.loads(line)
+            value = item["value"]
+            if item["key"] == "header":
+                header = value
+            elif item["key"] == "file":
+                files[value["path"]] = base64.b64decode(value["content"])
+            elif item["key"] == "deletedFile":
+                files.pop(value["path"], None)
+            else:  # lfsFile, deletedFolder, copies: not spoken here
+                msg = json.dumps({"error": f"unsupported commit operation {item['key']}"})
+                return self._send(h, 400, msg.encode(), {"Content-Type": "application/json"})
+        create_pr = parse_qs(url.query).get("create_pr") == ["1"]
+        web = f"{self.endpoint}/{_PREFIX[repo_type]}{repo_id}"
+        if create_pr:
+            num = len(repo.pulls) + 1
+            sha = hashlib.sha1(f"{repo_type} {repo_id} pr {num} {parent}".encode()).hexdigest()
+            repo.commit(files, branch=f"refs/pr/{num}", sha=sha)
+            title, description = header.get("summary", ""), header.get("description", "")
+            repo.pulls.append(PullRequest(num, title, description, sha, files))
+            pr_url = f"{web}/discussions/{num}"
+        else:
+            sha, pr_url = repo.commit(files, branch=rev), None
+        answer = {"commitUrl": f"{web}/commit/{sha}", "commitOid": sha, "pullRequestUrl": pr_url}
+        self._send(h, 200, json.dumps(answer).encode(), {"Content-Type": "application/json"})

@@ -9,96 +9,22 @@ build) unless ``--allow-test-dataset`` is given, and then without eval results: 
 The PR adds ``submissions/<org>__<name>/<revision or "main">/`` with ``predictions.jsonl`` and
 ``metadata.yaml``, plus ``eval_results/<org>__<name>.yaml``: the submission's scores in the
 Hub's ``.eval_results`` form (scored here against the dataset's labels), naming the dataset
-and the commit scored, ready for a PR to the model's own repo. ``--dry-run OUT`` writes exactly those files, at those paths, under OUT and
-uploads nothing. The token comes from the environment (``HF_TOKEN``) or ``hf auth login``; it
-is never taken on the command line, printed or written.
+and the commit scored. Once the PR is open, ``upload_scripts/push_model_results.py`` (the
+command this one prints) opens the model repo's PR with those scores, linked to this one.
+``--dry-run OUT`` writes exactly those files, at those paths, under OUT and uploads nothing.
+The files are built by ``failbench_hf.results.leaderboard.pull_requests``. The token comes
+from the environment (``HF_TOKEN``) or ``hf auth login``; it is never taken on the command
+line, printed or written.
 """
 
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
 DEFAULT_RESULTS_REPO = "metric-ai-lab/failbench-results"
-
-
-def plan(folder: Path, dataset: str | None, allow_test_dataset: bool = False) -> dict[str, bytes]:
-    """``{path_in_repo: bytes}`` of what the PR adds; raises SubmissionError when invalid, or
-    when it was scored on a dataset that is not a Hub dataset at a pinned commit (unless
-    ``allow_test_dataset``: then the PR carries no eval results, only the submission)."""
-    from failbench_hf.results.leaderboard.board import score_submission
-    from failbench_hf.results.leaderboard.hub_forms import (
-        eval_result_entries,
-        eval_results_yaml,
-        slug,
-    )
-    from failbench_hf.results.leaderboard.reference import (
-        describe_dataset,
-        eval_results_target,
-        reference_summary,
-    )
-    from failbench_hf.results.leaderboard.submission import (
-        METADATA_FILE,
-        PREDICTIONS_FILE,
-        SubmissionError,
-        validate_submission,
-    )
-
-    validation = validate_submission(folder, dataset)
-    if not validation.ok:
-        raise SubmissionError(
-            f"{folder}: invalid submission, nothing uploaded:\n  "
-            + "\n  ".join(validation.problems)
-        )
-    meta = validation.metadata
-    scored_on = reference_summary(validation.reference)
-    # The leaderboard's rule: eval results name a Hub dataset at its commit, or are not made.
-    target = eval_results_target(scored_on)
-    if target is None and not allow_test_dataset:
-        raise SubmissionError(
-            f"{folder}: scored on {describe_dataset(scored_on)}, not a Hub dataset at a pinned"
-            " revision: its eval results would name a dataset that was not scored; run on the"
-            " benchmark's dataset (--allow-test-dataset to try the upload path without them)"
-        )
-    base = f"submissions/{slug(meta['model'])}/{meta.get('revision') or 'main'}"
-    files = {
-        f"{base}/{PREDICTIONS_FILE}": (folder / PREDICTIONS_FILE).read_bytes(),
-        f"{base}/{METADATA_FILE}": (folder / METADATA_FILE).read_bytes(),
-    }
-    if target is not None:
-        row = score_submission(validation, bootstrap=0)
-        entries = eval_result_entries(row, target[0], dataset_revision=target[1])
-        files[f"eval_results/{slug(meta['model'])}.yaml"] = eval_results_yaml(entries).encode()
-    return files
-
-
-def write_dry_run(files: dict[str, bytes], out: Path) -> list[Path]:
-    from failbench_hf.atomic import write_bytes_atomic
-    from failbench_hf.sources.base import resolve_inside
-
-    written = []
-    for path_in_repo, data in files.items():
-        target = resolve_inside(out, path_in_repo, "upload path", "push_submission")
-        written.append(write_bytes_atomic(target, data))
-    return written
-
-
-def open_pull_request(files: dict[str, bytes], repo: str, title: str) -> str:
-    """One commit on a new PR branch of dataset ``repo``; returns the PR's URL."""
-    from huggingface_hub import CommitOperationAdd, HfApi
-
-    api = HfApi()  # token: HF_TOKEN or the saved login, resolved by huggingface_hub itself
-    operations = [CommitOperationAdd(path_in_repo=p, path_or_fileobj=b) for p, b in files.items()]
-    info = api.create_commit(
-        repo_id=repo,
-        repo_type="dataset",
-        operations=operations,
-        commit_message=title,
-        commit_description="FailBench leaderboard submission (failbench submit / validate).",
-        create_pr=True,
-    )
-    return str(info.pr_url or info.commit_url)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -120,26 +46,46 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     from failbench_hf.eval.join import JoinError
+    from failbench_hf.named_datasets import register
+    from failbench_hf.results.leaderboard.pull_requests import (
+        open_pull_request,
+        submission_files,
+        write_dry_run,
+    )
     from failbench_hf.results.leaderboard.submission import SubmissionError
 
+    register()  # --dataset mini (and a submission made on it), as the failbench command
     folder = Path(args.folder)
     try:
-        files = plan(folder, args.dataset, allow_test_dataset=args.allow_test_dataset)
+        files = submission_files(folder, args.dataset, allow_test_dataset=args.allow_test_dataset)
     except (FileNotFoundError, JoinError, SubmissionError) as exc:
         print(f"push_submission: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        for path in write_dry_run(files, Path(args.dry_run)):
+        for path in write_dry_run(files, Path(args.dry_run), "push_submission"):
             print(path)
         print(f"{len(files)} files would go to a pull request on datasets/{args.repo}")
         return 0
     model = next(p for p in files if p.startswith("submissions/")).split("/")[1]
     try:
-        url = open_pull_request(files, args.repo, f"Add FailBench submission {model}")
+        url = open_pull_request(
+            files,
+            args.repo,
+            repo_type="dataset",
+            title=f"Add FailBench submission {model}",
+            description="FailBench leaderboard submission (failbench submit / validate).",
+        )
     except Exception as exc:  # network / auth errors: the message, never the token
         print(f"push_submission: upload to datasets/{args.repo} failed: {exc}", file=sys.stderr)
         return 1
     print(url)
+    if any(p.startswith("eval_results/") for p in files):
+        # The model page's scores link back to this PR (the model repo's own .eval_results/).
+        script = Path(__file__).resolve().with_name("push_model_results.py")
+        follow = [sys.executable, str(script), str(folder), "--source", url]
+        if args.dataset:
+            follow += ["--dataset", args.dataset]
+        print(f"then add the scores to the model's own repo: {shlex.join(follow)}")
     return 0
 
 

@@ -5,7 +5,7 @@ balanced accuracy as task ``failbench``, each subset as its own task) and
 :func:`eval_results_yaml` into the ``.eval_results/*.yaml`` text a model repo carries;
 :func:`benchmark_eval_yaml` is the ``eval.yaml`` that registers the dataset repo as a benchmark,
 with one task per entry the results carry. Kept apart from the board because
-``upload_scripts/push_submission.py`` builds the same forms for one submission's pull request.
+:mod:`.pull_requests` builds the same forms for one submission's pull requests.
 """
 
 from __future__ import annotations
@@ -26,11 +26,12 @@ def eval_result_entries(
     *,
     dataset_revision: str | None = None,
     source_url: str | None = None,
+    source_name: str | None = None,
 ) -> list[Any]:
     """``huggingface_hub.EvalResultEntry`` objects of a scored row: the macro balanced
     accuracy as task ``failbench`` and each subset's score as task ``<subset>``, matching the
     tasks of :func:`benchmark_eval_yaml`. An entry holds one value, so the metric is named in
-    ``notes``."""
+    ``notes``; ``source_url`` (and its display name) is where the model page links the score."""
     from huggingface_hub import EvalResultEntry
 
     date = row.get("date")
@@ -44,6 +45,7 @@ def eval_result_entries(
                 dataset_revision=dataset_revision,
                 date=date,
                 source_url=source_url,
+                source_name=source_name,
                 notes="macro balanced accuracy over the 13 two-class subsets",
             )
         )
@@ -59,6 +61,7 @@ def eval_result_entries(
                 dataset_revision=dataset_revision,
                 date=date,
                 source_url=source_url,
+                source_name=source_name,
                 notes="failure recall (failures only)" if one_class else "balanced accuracy",
             )
         )

@@ -1,0 +1,84 @@
+"""Open a pull request on a model's own Hub repo adding its FailBench scores to the model page.
+
+    python upload_scripts/push_model_results.py SUBMISSION_DIR --source URL [--dry-run OUT]
+
+The Hub shows a model's benchmark scores from the ``.eval_results/*.yaml`` files of the model's
+own repo (huggingface_hub's ``EvalResultEntry`` form). This PR adds ``.eval_results/failbench.yaml``
+to the repo the submission's ``metadata.yaml`` names as its ``model``: the scores of the
+leaderboard submission (the same entries as its ``eval_results/<org>__<name>.yaml``, scored
+here against the dataset's labels), each with ``source.url`` = URL, the submission's pull
+request that ``push_submission.py`` printed, so the model page links the predictions the score
+came from. Refused for a submission scored on ``mini`` or a local build (only a Hub dataset at
+a pinned commit is named in ``.eval_results``), and for an invalid one.
+
+``--dry-run OUT`` stages the file at its repo path under OUT, prints where it would go and the
+YAML it would send, and uploads nothing. The token comes from the environment (``HF_TOKEN``)
+or ``hf auth login``; it is never taken on the command line, printed or written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("folder", help="a submission folder (failbench submit --out)")
+    parser.add_argument(
+        "--source",
+        required=True,
+        metavar="URL",
+        help="the leaderboard submission's URL (the PR push_submission.py opened)",
+    )
+    parser.add_argument("--dataset", default=None, help="validate against this dataset")
+    parser.add_argument(
+        "--dry-run", default=None, metavar="OUT", help="stage the file under OUT, upload nothing"
+    )
+    args = parser.parse_args(argv)
+
+    from failbench_hf.eval.join import JoinError
+    from failbench_hf.named_datasets import register
+    from failbench_hf.results.leaderboard.pull_requests import (
+        model_results_files,
+        open_pull_request,
+        write_dry_run,
+    )
+    from failbench_hf.results.leaderboard.submission import SubmissionError
+
+    register()  # --dataset mini (and a submission made on it), as the failbench command
+    try:
+        model, files = model_results_files(Path(args.folder), args.dataset, args.source)
+    except (FileNotFoundError, JoinError, SubmissionError) as exc:
+        print(f"push_model_results: {exc}", file=sys.stderr)
+        return 2
+    if args.dry_run:
+        for path in write_dry_run(files, Path(args.dry_run), "push_model_results"):
+            print(path)
+        for path_in_repo, data in files.items():
+            print(f"--- {path_in_repo} ({len(data)} bytes)\n{data.decode()}", end="")
+        print(f"{len(files)} file(s) would go to a pull request on {model} (a model repo)")
+        return 0
+    try:
+        url = open_pull_request(
+            files,
+            model,
+            repo_type="model",
+            title="Add FailBench eval results",
+            description=(
+                f"FailBench scores of this model, from the leaderboard submission {args.source}"
+                " (scored by upload_scripts/push_model_results.py against the dataset's labels)."
+            ),
+        )
+    except Exception as exc:  # network / auth errors: the message, never the token
+        print(f"push_model_results: pull request on {model} failed: {exc}", file=sys.stderr)
+        return 1
+    print(url)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
