@@ -8,14 +8,22 @@ the sizes are written as ``datasets`` writes them: per split ``num_bytes`` (the 
 rows, what ``datasets`` counts) and ``num_examples``, per config ``download_size`` (the parquet
 files) and ``dataset_size`` (the sum of the splits' ``num_bytes``). The body comes from
 ``dataset_card/README.md`` with ``$placeholders`` filled in (``string.Template``): the subset
-table, the per-source licence table and the BibTeX, which is read from the metric module's
-``_CITATION`` so the card and the metric cite the paper the same way.
+table, the subsets whose classes are far from even, the per-source licence table and gating
+note, and the BibTeX, which is read from the metric module's ``_CITATION`` so the card and the
+metric cite the paper the same way.
+
+What each source's release says of its licence and access is :data:`SOURCE_RELEASES` (one entry
+per subset of the registry, from the project's source notes, marked "third-party" where the
+notes mark it; "not stated" where the release gives none). ``source_datasets`` names each
+source's Hub datasets as ``failbench sources fetch`` downloads them (``HUB_SOURCES``), or its
+release's URL. A fixture build claims neither: its rows come from no release.
 """
 
 from __future__ import annotations
 
 import ast
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from string import Template
 from typing import Any
 
@@ -33,33 +41,116 @@ LICENSE_NAME = "failbench-per-source-licences"
 LICENSE_LINK = "https://huggingface.co/datasets/metric-ai-lab/failbench#licences-and-provenance"
 TASK_CATEGORIES = ["video-text-to-text", "robotics"]
 
-#: Each source's licence as its publisher states it on the release's own page or card (None
-#: where we found none stated), and where the release is.
-SOURCE_LICENCES: dict[str, tuple[str | None, str]] = {
-    "rh20t": (
-        "CC BY-SA 4.0 (scenes 0001-0005) / CC BY-NC 4.0 (scenes 0006-0010)",
+
+@dataclass(frozen=True)
+class SourceRelease:
+    """What a source's own release says about reuse and access, as the project's source notes
+    (``/work/shared/sources``) record it from the release's card, page or code.
+
+    ``licence`` is the release's own statement, None where the release as read states none;
+    ``note`` qualifies it (a third-party report, code vs data), marked as the notes mark it;
+    ``read_at`` is where it was read; ``access`` is what the release says of gating, agreements
+    or forms (none of the fourteen states one); ``release`` is the release's URL for a source
+    that is not on the Hub (the Hub ones are named by ``sources.fetch.HUB_SOURCES``).
+    """
+
+    licence: str | None
+    read_at: str
+    access: str = "no gate, agreement or form stated"
+    note: str = ""
+    release: str | None = None
+
+
+_HF = "https://huggingface.co/datasets/"
+
+#: One entry per subset of the registry (:data:`~failbench_hf.subsets.SUBSETS`), same order.
+SOURCE_RELEASES: dict[str, SourceRelease] = {
+    "rh20t": SourceRelease(
+        "CC BY-SA 4.0 for scenes 0001-0005 (RH20T-C), CC BY-NC 4.0 for scenes 0006-0010 (RH20T-NC)",
         "https://rh20t.github.io",
+        access="no gate stated; tarballs on Google Drive and Baidu Cloud, linked from the page",
+        release="https://rh20t.github.io",
     ),
-    "armnetbench": ("Apache-2.0", "https://huggingface.co/armnet"),
-    "botfails": ("Apache-2.0", "https://huggingface.co/datasets/kantine/BotFails"),
-    "ur5fail": (None, "https://huggingface.co/datasets/paulpacaud/ur5fail_test_dataset"),
-    "reassemble": (
-        "CC BY 4.0 (TU Wien Research Data record; code MIT)",
-        "https://tuwien-asl.github.io/REASSEMBLE_page",
+    "armnetbench": SourceRelease(
+        "Apache-2.0",
+        f"{_HF}armnet/armnetbench_v01_lerobot_so101",
+        note="on both cards, single-arm and bimanual",
     ),
-    "robometer": ("Apache-2.0", "https://huggingface.co/datasets/robometer/rbm-1m-ood"),
-    "bdv2fail": (None, "https://huggingface.co/datasets/paulpacaud/bdv2fail_test_dataset"),
-    "roboarena": ("MIT", "https://robo-arena.github.io"),
-    "roboreward": ("CC BY 4.0", "https://huggingface.co/datasets/teetone/RoboReward"),
-    "phail": (None, "https://phail.ai"),
-    "robofac": (None, "https://huggingface.co/datasets/MINT-SJTU/RoboFAC-dataset"),
-    "reflect": (None, "https://robot-reflect.github.io"),
-    "robometersim": (None, "https://robometer.github.io"),
-    "simplerenv": (
-        "MIT",
-        "https://huggingface.co/datasets/xuanlinli17/simpler-env-eval-example-videos",
+    "robometersim": SourceRelease(
+        None,
+        f"{_HF}robometer/rbm-1m-id-eval",
+        note="none on the eval export's card nor on the three RBM repos the build reads:"
+        " aliangdw/metaworld, abraranwar/libero_rfm, ykorkmaz/libero_failure_rfm; Robometer's"
+        " code is MIT",
+    ),
+    "simplerenv": SourceRelease("MIT", f"{_HF}xuanlinli17/simpler-env-eval-example-videos"),
+    "botfails": SourceRelease("Apache-2.0", f"{_HF}kantine/BotFails"),
+    "ur5fail": SourceRelease(None, f"{_HF}paulpacaud/ur5fail_test_dataset"),
+    "reassemble": SourceRelease(
+        None,
+        "https://github.com/TUWIEN-ASL/REASSEMBLE",
+        access="no gate stated; the README and page link a Google Drive folder",
+        note="the code is MIT; third-party: a note records the TU Wien Research Data record"
+        " 0ewrv-8cb44 as CC-BY-4.0; the record was not opened",
+        release="https://researchdata.tuwien.ac.at/records/0ewrv-8cb44",
+    ),
+    "robometer": SourceRelease(
+        "Apache-2.0",
+        f"{_HF}robometer/rbm-1m-ood",
+        note="of robometer/rbm-1m-ood; the MIT rig's table jesbu1/rfm_new_mit_franka_rfm, read"
+        " only to pair its camera copies, has no licence in the notes",
+    ),
+    "bdv2fail": SourceRelease(None, f"{_HF}paulpacaud/bdv2fail_test_dataset"),
+    "roboarena": SourceRelease("MIT", f"{_HF}RoboArena/DataDump_08-05-2025"),
+    "roboreward": SourceRelease("CC BY 4.0", f"{_HF}teetone/RoboReward"),
+    "phail": SourceRelease(
+        None,
+        "https://github.com/Positronic-Robotics/positronic",
+        access="no gate: a public S3 bucket readable without credentials (the release script)",
+        note="the release script and leaderboard https://phail.ai state none",
+        release="s3://positronic-public/phail/v1.0/",
+    ),
+    "robofac": SourceRelease(None, f"{_HF}MINT-SJTU/RoboFAC-dataset"),
+    "reflect": SourceRelease(
+        None,
+        "https://github.com/real-stanford/reflect",
+        access="no gate stated; files on the authors' web host, linked from the README",
+        release="https://www.cs.columbia.edu/~liuzeyi/reflect_data",
     ),
 }
+
+NOT_STATED = "not stated"
+
+#: How the releases' access is handled: what ``failbench sources fetch`` and the builder do
+#: (sources/fetch.py, sources/__init__.py), for a gate the notes could not have seen.
+ACCESS_NOTE = (
+    "None of the 14 releases, as its card, page or code was read, states a gate, an agreement"
+    " to accept or a form to fill in before download (PhAIL's bucket is readable without"
+    " credentials). Those notes were taken from stored copies, so a gate added since would not"
+    " show there. The build handles one as it handles any refusal: `failbench sources fetch`"
+    " downloads the Hub sources with your own Hub login (`HF_TOKEN` or `hf auth login`, never"
+    " a command-line argument), reports a repository the Hub answers gated, missing or"
+    " unreachable as `<subset>: FAILED to fetch datasets/<repo>: <the Hub's reason>`, still"
+    " fetches the others and records nothing for it in `sources.lock.json`; a `failbench build`"
+    " of that subset then stops, naming the missing source folder, rather than build without"
+    " it. Accept the"
+    " gate on the dataset's Hub page with that account and fetch again. The four sources not"
+    " on the Hub (rh20t, reassemble, phail, reflect) are downloaded by hand from where"
+    " `failbench sources fetch --dry-run` prints, laid out as it says."
+)
+
+
+def source_datasets(subsets: Iterable[str]) -> list[str]:
+    """The card's ``source_datasets``: each subset's Hub dataset ids (those ``failbench sources
+    fetch`` downloads), or its release's URL for a source that is not on the Hub."""
+    from ..sources.fetch import HUB_SOURCES
+
+    out: list[str] = []
+    for name in subsets:
+        hub = HUB_SOURCES.get(name)
+        ids = [r.repo_id for r in hub] if hub else [SOURCE_RELEASES[name].release or ""]
+        out += [i for i in ids if i and i not in out]
+    return out
 
 
 def citation() -> str:
@@ -85,8 +176,9 @@ def _info(config: str, num_bytes: int, n: int, download_size: int) -> datasets.D
     )
 
 
-def card_data(summary: EmitSummary) -> DatasetCardData:
-    """The card's metadata: configs and ``dataset_info`` for ``default`` and each subset."""
+def card_data(summary: EmitSummary, *, fixtures: bool = False) -> DatasetCardData:
+    """The card's metadata: configs and ``dataset_info`` for ``default`` and each subset, and
+    ``source_datasets`` (not for a fixture build: its rows come from no source release)."""
     configs = [
         {
             "config_name": "default",
@@ -121,27 +213,48 @@ def card_data(summary: EmitSummary) -> DatasetCardData:
         task_categories=TASK_CATEGORIES,
         tags=["robotics", "failure-detection", "vlm-evaluation", "balanced-accuracy"],
         configs=configs,
+        source_datasets=None if fixtures else source_datasets(summary.subsets),
     )
     infos.to_dataset_card_data(data)
     return data
 
 
-def front_matter(summary: EmitSummary) -> dict[str, Any]:
+def front_matter(summary: EmitSummary, *, fixtures: bool = False) -> dict[str, Any]:
     """The card's YAML header as a dict (what :func:`render_card` writes)."""
-    return card_data(summary).to_dict()
+    return card_data(summary, fixtures=fixtures).to_dict()
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
 
 
 def licence_table(summary: EmitSummary) -> str:
-    """Markdown table: each subset's source, its licence as published, and its release."""
+    """Markdown table: each subset's source, its licence as its release states it ("not
+    stated" where it gives none), where that was read, and what it says of access."""
     lines = [
-        "| subset | source | licence (as the publisher states it) | release |",
-        "|---|---|---|---|",
+        "| subset | source | licence (as the release states it) | read at | access |",
+        "|---|---|---|---|---|",
     ]
     for name in summary.subsets:
-        licence, url = SOURCE_LICENCES[name]
-        stated = licence or "not stated in the release: ask its authors before redistributing"
-        lines.append(f"| {name} | {SUBSETS[name].source} | {stated} | {url} |")
+        rel = SOURCE_RELEASES[name]
+        stated = rel.licence or f"**{NOT_STATED}**"
+        if rel.note:
+            stated += f" ({rel.note})"
+        lines.append(
+            f"| {name} | {_cell(SUBSETS[name].source)} | {_cell(stated)} | <{rel.read_at}> "
+            f"| {_cell(rel.access)} |"
+        )
     return "\n".join(lines)
+
+
+def class_balance(summary: EmitSummary) -> str:
+    """The subsets whose classes are far from even (failures outside 40-60%), with counts."""
+    skewed = [
+        f"{name} ({s.n_failure} failures, {s.n_success} successes)"
+        for name, s in summary.subsets.items()
+        if s.n and not 0.4 <= s.n_failure / s.n <= 0.6
+    ]
+    return ", ".join(skewed) if skewed else "none in this build"
 
 
 def subset_table(summary: EmitSummary) -> str:
@@ -171,7 +284,12 @@ def render_card(summary: EmitSummary, build: Mapping[str, Any]) -> str:
     if notes:
         build_lines += [f"- note: {n}" for n in ([notes] if isinstance(notes, str) else notes)]
     fixtures = build.get("fixtures")
-    licences = licence_table(summary)
+    not_stated = sum(SOURCE_RELEASES[n].licence is None for n in summary.subsets)
+    licences = (
+        f"{licence_table(summary)}\n\n{not_stated} of these {len(summary.subsets)} releases"
+        f' state no licence ("{NOT_STATED}"): ask their authors before you redistribute them.'
+    )
+    access = ACCESS_NOTE
     if fixtures:
         # Generated rows: no source release's licence or provenance is claimed for them.
         licences = (
@@ -180,6 +298,7 @@ def render_card(summary: EmitSummary, build: Mapping[str, Any]) -> str:
             " applies to them and none is claimed here; the statements above describe the real"
             " FailBench release."
         )
+        access = "Not applicable to this build: it downloaded nothing."
     body = template.substitute(
         n_samples=f"{summary.n:,}",
         n_failure=f"{summary.n_failure:,}",
@@ -188,6 +307,8 @@ def render_card(summary: EmitSummary, build: Mapping[str, Any]) -> str:
         subset_table=subset_table(summary),
         build_info="\n".join(build_lines) or "- (no build information given)",
         licence_table=licences,
+        access_note=access,
+        class_balance=class_balance(summary),
         bibtex=citation(),
     )
     if fixtures:
@@ -197,5 +318,5 @@ def render_card(summary: EmitSummary, build: Mapping[str, Any]) -> str:
             " from the public source releases; it tests the pipeline and measures nothing.\n\n"
             + body.lstrip()
         )
-    header = card_data(summary).to_yaml()
+    header = card_data(summary, fixtures=bool(fixtures)).to_yaml()
     return f"---\n{header}\n---\n\n{body.lstrip()}"

@@ -9,6 +9,7 @@ carries a page index.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -18,7 +19,14 @@ import datasets
 import pyarrow.parquet as pq
 import pytest
 
-from failbench_hf.builder.card import LICENSE_LINK, LICENSE_NAME, SOURCE_LICENCES, citation
+from failbench_hf.builder.card import (
+    LICENSE_LINK,
+    LICENSE_NAME,
+    NOT_STATED,
+    SOURCE_RELEASES,
+    citation,
+    source_datasets,
+)
 from failbench_hf.hub import read_front_matter
 from failbench_hf.subsets import SUBSETS
 
@@ -51,17 +59,122 @@ def test_card_metadata(built):
     assert "Not applicable to this build" in licences and "| rh20t |" not in licences
 
 
-def test_a_release_card_has_every_sources_licence(tmp_path):
+@pytest.fixture(scope="module")
+def release(tmp_path_factory) -> Path:
+    """A release build (not a fixture build) of every subset: rows made in the test."""
     from rowfactory import small_benchmark
 
     from failbench_hf.builder.emit import write_dataset
 
-    write_dataset(small_benchmark(1), tmp_path / "ds")
-    body = (tmp_path / "ds" / "README.md").read_text()
-    for name, (licence, url) in SOURCE_LICENCES.items():
-        assert f"| {name} | {SUBSETS[name].source} |" in body and url in body
-        if licence:
-            assert licence in body
+    out = tmp_path_factory.mktemp("release") / "ds"
+    write_dataset(small_benchmark(1), out)
+    return out
+
+
+def _section(body: str, heading: str) -> str:
+    """The text under ``heading`` (a full heading line), up to the next heading of its level."""
+    level = heading.split(" ", 1)[0]
+    rest = body.split(f"\n{heading}\n", 1)[1]
+    return re.split(rf"\n{level} ", rest, maxsplit=1)[0]
+
+
+def test_the_sources_registry_and_the_card_registry_agree():
+    from failbench_hf.sources.fetch import HUB_SOURCES, MANUAL_SOURCES
+
+    assert list(SOURCE_RELEASES) == list(SUBSETS)
+    # A source off the Hub names its release by URL; one on the Hub, by its repositories.
+    for name, rel in SOURCE_RELEASES.items():
+        assert (rel.release is not None) == (name in MANUAL_SOURCES) != (name in HUB_SOURCES)
+    # Seven releases give no licence (the source notes).
+    assert sorted(n for n, r in SOURCE_RELEASES.items() if r.licence is None) == [
+        "bdv2fail", "phail", "reassemble", "reflect", "robofac", "robometersim", "ur5fail"]  # fmt: skip
+
+
+def test_a_release_card_has_the_hub_card_sections(release):
+    body = (release / "README.md").read_text()
+    headings = re.findall(r"^(#+ .+)$", body, flags=re.M)
+    for heading in ("## Uses", "### Direct use", "### Out-of-scope use",
+                    "## Bias, Risks, and Limitations", "## Licences and provenance",
+                    "### Gated sources and agreements", "## Dataset Card Contact"):  # fmt: skip
+        assert heading in headings, heading
+        assert len(_section(body, heading).split()) > 20 or heading == "## Uses", heading
+    risks = _section(body, "## Bias, Risks, and Limitations")
+    for topic in ("Each source's own labels", "Label noise", "Simulated and real", "Class balance",
+                  "What a score does not say"):  # fmt: skip
+        assert f"**{topic}" in risks, topic
+    # The class-balance line is computed from the build's own counts (reflect: failures only).
+    assert "keep their native imbalance: reflect (1 failures, 0 successes)." in " ".join(
+        risks.split()
+    )
+    contact = _section(body, "## Dataset Card Contact")
+    assert "@metricailab.com" in contact and "discussions" in contact
+    assert "Fixture build" not in body
+
+
+def test_the_licence_table_has_one_row_per_source_of_the_registry(release):
+    body = (release / "README.md").read_text()
+    licences = _section(body, "## Licences and provenance")
+    rows = [ln for ln in licences.splitlines() if ln.startswith("| ") and "---" not in ln][1:]
+    names = [ln.split(" | ")[0].removeprefix("| ") for ln in rows]
+    assert sorted(names) == sorted(SUBSETS) and len(names) == len(SUBSETS)
+    for row, name in zip(rows, names, strict=True):
+        rel = SOURCE_RELEASES[name]
+        cells = [c.strip() for c in row.strip("|").split(" | ")]
+        assert cells[1] == SUBSETS[name].source and cells[3] == f"<{rel.read_at}>"
+        assert cells[2].startswith(rel.licence or f"**{NOT_STATED}**")
+        assert cells[4] == rel.access
+    assert "7 of these 14 releases state no licence" in licences
+    gating = _section(body, "### Gated sources and agreements")
+    assert "FAILED to fetch datasets/" in gating and "HF_TOKEN" in gating
+
+
+def test_the_header_parses_with_huggingface_hubs_dataset_card(release):
+    from datasets.info import DatasetInfosDict
+    from datasets.utils.metadata import MetadataConfigs
+    from huggingface_hub import DatasetCard, DatasetCardData
+
+    card = DatasetCard.load(release / "README.md")
+    assert isinstance(card.data, DatasetCardData)
+    data = card.data
+    # source_datasets: a list of strings (the card spec's type), one per release read.
+    assert sorted(data.source_datasets) == sorted(source_datasets(SUBSETS))
+    assert len(set(data.source_datasets)) == len(data.source_datasets) == 18
+    assert all(isinstance(x, str) and x for x in data.source_datasets)
+    assert "kantine/BotFails" in data.source_datasets
+    assert "https://rh20t.github.io" in data.source_datasets
+    assert {"armnet/armnetbench_v01_lerobot_so101", "aliangdw/metaworld"} <= set(
+        data.source_datasets
+    )
+    assert data.license == "other" and data.license_name == LICENSE_NAME
+    # Re-rendered by huggingface_hub, the header is the same metadata.
+    assert DatasetCard(str(card)).data.to_dict() == data.to_dict()
+    # datasets reads the same header as configs and split infos.
+    configs = MetadataConfigs.from_dataset_card_data(data)
+    assert set(configs) == {"default", *SUBSETS}
+    infos = DatasetInfosDict.from_dataset_card_data(data)
+    assert infos["reflect"].splits["test"].num_examples > 0
+
+
+def test_the_imbalanced_subsets_of_the_paper_are_the_ones_the_card_names():
+    from failbench_hf.builder.card import class_balance
+    from failbench_hf.builder.summary import EmitSummary, SubsetSummary
+
+    frozen = EmitSummary(Path("."), {
+        name: SubsetSummary(n=s.n, n_failure=s.n_failure, n_success=s.n_success)
+        for name, s in SUBSETS.items()})  # fmt: skip
+    assert class_balance(frozen) == (
+        "botfails (108 failures, 36 successes), phail (67 failures, 13 successes),"
+        " reflect (30 failures, 0 successes)"
+    )
+
+
+def test_a_fixture_build_claims_no_source_datasets(built):
+    from huggingface_hub import DatasetCard
+
+    card = DatasetCard.load(built / "README.md")
+    assert card.data.source_datasets is None
+    gating = _section(card.text, "### Gated sources and agreements")
+    assert "Not applicable to this build" in gating
 
 
 @pytest.mark.parametrize("config", ["default", "phail", "reflect"])
