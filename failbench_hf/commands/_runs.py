@@ -44,7 +44,7 @@ def run_name(path: Path) -> str:
     the folder alone without a run config), so one run has one name in every command."""
     from ..eval.dataset import RunError
     from ..eval.predictions import resolve_predictions_path
-    from ..eval.rundir import read_run_config, run_label
+    from ..eval.runconfig import read_run_config, run_label
 
     try:
         file = resolve_predictions_path(path)

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 
+from failbench_hf.eval.runner import RunOptions
 from failbench_hf.judge import JudgeOptions
 from failbench_hf.media import encode_video, index_pattern
 
@@ -42,13 +44,17 @@ def judge_env(tmp_path, monkeypatch):
 
 
 def judge_opts(table: Path, out: Path, **kw) -> JudgeOptions:
-    """The judge's options for a test: the random baseline, quiet, 100 bootstrap draws."""
+    """The judge's options for a test: the random baseline, quiet, 100 bootstrap draws. The
+    run's options (``RunOptions``' fields: detector, limit, model_args, ...) go to its ``run``."""
+    run_fields = {f.name for f in dataclasses.fields(RunOptions)}
+    run = {k: kw.pop(k) for k in list(kw) if k in run_fields}
     return JudgeOptions(
         inputs=[str(table)],
-        detector=kw.pop("detector", "random"),
-        out=out,
-        progress=False,
-        print_table=False,
+        run=RunOptions(
+            **{"task": "failbench", "detector": "random", "progress": False, **run},
+            out=out,
+            print_table=False,
+        ),
         bootstrap=100,
         **kw,
     )
