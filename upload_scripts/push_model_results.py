@@ -40,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
+    from failbench_hf.atomic import FolderRefused
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
     from failbench_hf.results.leaderboard.pull_requests import (
@@ -56,7 +57,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"push_model_results: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        for path in write_dry_run(files, Path(args.dry_run), "push_model_results"):
+        try:
+            staged = write_dry_run(files, Path(args.dry_run), "push_model_results")
+        except FolderRefused as exc:
+            print(f"push_model_results: {exc}", file=sys.stderr)
+            return 2
+        for path in staged:
             print(path)
         for path_in_repo, data in files.items():
             print(f"--- {path_in_repo} ({len(data)} bytes)\n{data.decode()}", end="")

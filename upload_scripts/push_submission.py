@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
+    from failbench_hf.atomic import FolderRefused
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
     from failbench_hf.results.leaderboard.pull_requests import (
@@ -62,7 +63,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"push_submission: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        for path in write_dry_run(files, Path(args.dry_run), "push_submission"):
+        try:
+            staged = write_dry_run(files, Path(args.dry_run), "push_submission")
+        except FolderRefused as exc:
+            print(f"push_submission: {exc}", file=sys.stderr)
+            return 2
+        for path in staged:
             print(path)
         print(f"{len(files)} files would go to a pull request on datasets/{args.repo}")
         return 0

@@ -242,7 +242,8 @@ def test_push_submission_dry_run_writes_exactly_what_the_pr_would_add(
     assert push.main([str(folder), "--dry-run", str(dry)]) == 2
     assert "scored on mini (sha256-content:" in capsys.readouterr().err and not dry.exists()
     assert push.main([str(folder), "--dry-run", str(dry), "--allow-test-dataset"]) == 0
-    written = {str(p.relative_to(dry)): p.read_bytes() for p in dry.rglob("*") if p.is_file()}
+    written = {str(p.relative_to(dry)): p.read_bytes() for p in dry.rglob("*")
+               if p.is_file() and p.name != ".failbench-pull-request"}  # fmt: skip
     # No eval results: they would name a Hub dataset that was not what was scored (item 7).
     assert set(written) == {
         "submissions/baselines__random/v1/predictions.jsonl",

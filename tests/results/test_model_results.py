@@ -169,3 +169,21 @@ def test_a_token_in_the_source_url_is_refused_before_anything_is_read(submission
         proc = _script("push_model_results.py", str(submission), "--source", source, env=env)
         assert proc.returncode == 2 and "user name or password" in proc.stderr
         assert TOKEN not in proc.stderr + proc.stdout and hub.requests == []
+
+
+def test_a_dry_run_stages_its_own_folder_and_refuses_anyone_elses(tmp_path):
+    from failbench_hf.atomic import FolderRefused
+    from failbench_hf.results.leaderboard.pull_requests import MODEL_RESULTS_PATH, write_dry_run
+
+    mine = tmp_path / "notes"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    with pytest.raises(FolderRefused, match="--dry-run"):
+        write_dry_run({MODEL_RESULTS_PATH: b"- x\n"}, mine, "push_model_results")
+    assert [p.name for p in mine.iterdir()] == ["thesis.tex"]
+    dry = tmp_path / "dry"
+    (staged,) = write_dry_run({MODEL_RESULTS_PATH: b"- a\n"}, dry, "push_model_results")
+    assert staged == dry / ".eval_results" / "failbench.yaml" and staged.read_bytes() == b"- a\n"
+    # A second dry run replaces the first whole.
+    write_dry_run({"other.yaml": b"- b\n"}, dry, "push_model_results")
+    assert not staged.exists() and (dry / "other.yaml").read_bytes() == b"- b\n"

@@ -141,17 +141,35 @@ def model_results_files(
     return model, {MODEL_RESULTS_PATH: eval_results_yaml(entries).encode()}
 
 
+#: The kind of the folder a ``--dry-run`` stages (:class:`~failbench_hf.atomic.StagedFolder`).
+DRY_RUN_KIND = "pull-request"
+
+
 def write_dry_run(files: Mapping[str, bytes], out: str | Path, command: str) -> list[Path]:
-    """Write ``files`` at their repo paths under ``out`` (what the PR would add), atomically;
-    a path that would leave ``out`` is refused."""
-    from ...atomic import write_bytes_atomic
+    """Stage ``files`` at their repo paths in the folder ``out`` (what the PR would add), as a
+    :class:`~failbench_hf.atomic.StagedFolder`: ``out`` may be new, empty or a dry run staged
+    before (replaced whole); a folder of anything else is refused
+    (:class:`~failbench_hf.atomic.FolderRefused`), never written into. A path that would
+    leave ``out`` is refused. Returns the staged files' paths."""
+    from ...atomic import StagedFolder, write_bytes_atomic
     from ...sources.base import resolve_inside
 
-    written = []
-    for path_in_repo, data in files.items():
-        target = resolve_inside(Path(out), path_in_repo, "upload path", command)
-        written.append(write_bytes_atomic(target, data))
-    return written
+    staged = StagedFolder(
+        out,
+        DRY_RUN_KIND,
+        command=command,
+        what=f"a pull request {command} staged",
+        flag="--dry-run",
+    )
+    staged.check_target()
+    staged.clean_leftovers()
+    with staged:
+        for path_in_repo, data in files.items():
+            write_bytes_atomic(
+                resolve_inside(staged.path, path_in_repo, "upload path", command), data
+            )
+        staged.commit()
+    return [staged.target / p for p in files]
 
 
 def open_pull_request(
