@@ -40,13 +40,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from failbench_hf.atomic import FolderRefused
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
     from failbench_hf.results.leaderboard.pull_requests import (
+        dry_run,
         model_results_files,
         open_pull_request,
-        write_dry_run,
     )
     from failbench_hf.results.leaderboard.submission import SubmissionError
 
@@ -57,17 +56,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"push_model_results: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        try:
-            staged = write_dry_run(files, Path(args.dry_run), "push_model_results")
-        except FolderRefused as exc:
-            print(f"push_model_results: {exc}", file=sys.stderr)
-            return 2
-        for path in staged:
-            print(path)
-        for path_in_repo, data in files.items():
-            print(f"--- {path_in_repo} ({len(data)} bytes)\n{data.decode()}", end="")
-        print(f"{len(files)} file(s) would go to a pull request on {model} (a model repo)")
-        return 0
+        return dry_run(
+            files, args.dry_run, "push_model_results", f"{model} (a model repo)", show=True
+        )
     try:
         url = open_pull_request(
             files,

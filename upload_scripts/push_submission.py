@@ -45,13 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from failbench_hf.atomic import FolderRefused
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
     from failbench_hf.results.leaderboard.pull_requests import (
+        dry_run,
         open_pull_request,
         submission_files,
-        write_dry_run,
     )
     from failbench_hf.results.leaderboard.submission import SubmissionError
 
@@ -63,15 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"push_submission: {exc}", file=sys.stderr)
         return 2
     if args.dry_run:
-        try:
-            staged = write_dry_run(files, Path(args.dry_run), "push_submission")
-        except FolderRefused as exc:
-            print(f"push_submission: {exc}", file=sys.stderr)
-            return 2
-        for path in staged:
-            print(path)
-        print(f"{len(files)} files would go to a pull request on datasets/{args.repo}")
-        return 0
+        return dry_run(files, args.dry_run, "push_submission", f"datasets/{args.repo}", show=False)
     model = next(p for p in files if p.startswith("submissions/")).split("/")[1]
     try:
         url = open_pull_request(

@@ -20,6 +20,7 @@ login``): never an argument, never printed, never written into a file.
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -170,6 +171,28 @@ def write_dry_run(files: Mapping[str, bytes], out: str | Path, command: str) -> 
             )
         staged.commit()
     return [staged.target / p for p in files]
+
+
+def dry_run(
+    files: Mapping[str, bytes], out: str | Path, command: str, destination: str, *, show: bool
+) -> int:
+    """A script's ``--dry-run OUT``: stage ``files`` (:func:`write_dry_run`), print each staged
+    path (and, with ``show``, each file's text: what would be sent) and where the PR would go;
+    the exit code (2 for a folder refused, said in one line)."""
+    from ...atomic import FolderRefused
+
+    try:
+        staged = write_dry_run(files, out, command)
+    except FolderRefused as exc:
+        print(f"{command}: {exc}", file=sys.stderr)
+        return 2
+    for path in staged:
+        print(path)
+    if show:
+        for path_in_repo, data in files.items():
+            print(f"--- {path_in_repo} ({len(data)} bytes)\n{data.decode()}", end="")
+    print(f"{len(files)} file(s) would go to a pull request on {destination}")
+    return 0
 
 
 def open_pull_request(
