@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
-    from failbench_hf.results.leaderboard.pull_requests import (
+    from failbench_hf.pull_requests import (
         dry_run,
         model_results_files,
         open_pull_request,

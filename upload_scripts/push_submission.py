@@ -12,7 +12,7 @@ Hub's ``.eval_results`` form (scored here against the dataset's labels), naming 
 and the commit scored. Once the PR is open, ``upload_scripts/push_model_results.py`` (the
 command this one prints) opens the model repo's PR with those scores, linked to this one.
 ``--dry-run OUT`` writes exactly those files, at those paths, under OUT and uploads nothing.
-The files are built by ``failbench_hf.results.leaderboard.pull_requests``. The token comes
+The files are built by ``failbench_hf.pull_requests``. The token comes
 from the environment (``HF_TOKEN``) or ``hf auth login``; it is never taken on the command
 line, printed or written.
 """
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from failbench_hf.eval.join import JoinError
     from failbench_hf.named_datasets import register
-    from failbench_hf.results.leaderboard.pull_requests import (
+    from failbench_hf.pull_requests import (
         dry_run,
         open_pull_request,
         submission_files,

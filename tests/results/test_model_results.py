@@ -154,7 +154,7 @@ def test_the_model_repo_pr_is_refused_for_a_score_not_on_the_hub(submission, tmp
     ],
 )
 def test_the_source_must_be_a_public_url(source, said):
-    from failbench_hf.results.leaderboard.pull_requests import check_source_url
+    from failbench_hf.pull_requests import check_source_url
     from failbench_hf.results.leaderboard.submission import SubmissionError
 
     with pytest.raises(SubmissionError, match=re.escape(said)) as info:
@@ -173,7 +173,7 @@ def test_a_token_in_the_source_url_is_refused_before_anything_is_read(submission
 
 def test_a_dry_run_stages_its_own_folder_and_refuses_anyone_elses(tmp_path):
     from failbench_hf.atomic import FolderRefused
-    from failbench_hf.results.leaderboard.pull_requests import MODEL_RESULTS_PATH, write_dry_run
+    from failbench_hf.pull_requests import MODEL_RESULTS_PATH, write_dry_run
 
     mine = tmp_path / "notes"
     mine.mkdir()

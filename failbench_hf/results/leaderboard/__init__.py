@@ -8,7 +8,6 @@
   with bootstrap CIs beside the paper's published panel;
 * :mod:`.files`: the board's json/csv/md/html files and ``eval_results/``;
 * :mod:`.hub_forms`: the Hub's ``eval.yaml`` and ``.eval_results`` forms of a score;
-* :mod:`.pull_requests`: a submission's PRs, on the results repo and on the model's own repo.
 """
 
 from .board import build_leaderboard, reported_panel, score_submission

@@ -5,7 +5,7 @@ balanced accuracy as task ``failbench``, each subset as its own task) and
 :func:`eval_results_yaml` into the ``.eval_results/*.yaml`` text a model repo carries;
 :func:`benchmark_eval_yaml` is the ``eval.yaml`` that registers the dataset repo as a benchmark,
 with one task per entry the results carry. Kept apart from the board because
-:mod:`.pull_requests` builds the same forms for one submission's pull requests.
+:mod:`failbench_hf.pull_requests` builds the same forms for one submission's pull requests.
 """
 
 from __future__ import annotations

@@ -11,8 +11,8 @@
 
 Both are built from the submission folder, validated and scored here against the dataset's own
 labels (never from a scores file someone hands over), and both name the dataset only under
-:func:`~.reference.eval_results_target`'s rule (a Hub dataset at a pinned commit). The YAML is
-huggingface_hub's own ``.eval_results`` form (:mod:`.hub_forms`). :func:`open_pull_request`
+:func:`~.results.leaderboard.reference.eval_results_target`'s rule (a Hub dataset at a pinned commit). The YAML is
+huggingface_hub's own ``.eval_results`` form (:mod:`.results.leaderboard.hub_forms`). :func:`open_pull_request`
 sends one commit on a new PR branch with ``HfApi.create_commit(create_pr=True)``; the token is
 whatever huggingface_hub resolves (``HF_TOKEN`` from the environment, else the saved ``hf auth
 login``): never an argument, never printed, never written into a file.
@@ -26,9 +26,19 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from .hub_forms import BENCHMARK_TASK, eval_result_entries, eval_results_yaml, slug
-from .reference import describe_dataset, eval_results_target, reference_summary
-from .submission import METADATA_FILE, PREDICTIONS_FILE, SubmissionError, Validation
+from .results.leaderboard.hub_forms import (
+    BENCHMARK_TASK,
+    eval_result_entries,
+    eval_results_yaml,
+    slug,
+)
+from .results.leaderboard.reference import describe_dataset, eval_results_target, reference_summary
+from .results.leaderboard.submission import (
+    METADATA_FILE,
+    PREDICTIONS_FILE,
+    SubmissionError,
+    Validation,
+)
 
 #: Where the Hub reads a model's scores on this benchmark (one file per benchmark).
 MODEL_RESULTS_PATH = f".eval_results/{BENCHMARK_TASK}.yaml"
@@ -37,7 +47,7 @@ SOURCE_NAME = "FailBench leaderboard submission"
 
 
 def _validated(folder: Path, dataset: str | None) -> Validation:
-    from .submission import validate_submission
+    from .results.leaderboard.submission import validate_submission
 
     validation = validate_submission(folder, dataset)
     if not validation.ok:
@@ -49,7 +59,7 @@ def _validated(folder: Path, dataset: str | None) -> Validation:
 
 
 def _entries(validation: Validation, target: tuple[str, str], source_url: str | None) -> list:
-    from .board import score_submission
+    from .results.leaderboard.board import score_submission
 
     row = score_submission(validation, bootstrap=0)
     return eval_result_entries(
@@ -120,7 +130,7 @@ def model_results_files(
     for a submission scored on anything but a Hub dataset at a pinned commit: the model page
     would show a score on ``mini`` or a local build as the benchmark's.
     """
-    from ...hub import PublishError, validate_repo_id
+    from .hub import PublishError, validate_repo_id
 
     check_source_url(source_url)
     folder = Path(folder)
@@ -152,8 +162,8 @@ def write_dry_run(files: Mapping[str, bytes], out: str | Path, command: str) -> 
     before (replaced whole); a folder of anything else is refused
     (:class:`~failbench_hf.atomic.FolderRefused`), never written into. A path that would
     leave ``out`` is refused. Returns the staged files' paths."""
-    from ...atomic import StagedFolder, write_bytes_atomic
-    from ...sources.base import resolve_inside
+    from .atomic import StagedFolder, write_bytes_atomic
+    from .sources.base import resolve_inside
 
     staged = StagedFolder(
         out,
@@ -179,7 +189,7 @@ def dry_run(
     """A script's ``--dry-run OUT``: stage ``files`` (:func:`write_dry_run`), print each staged
     path (and, with ``show``, each file's text: what would be sent) and where the PR would go;
     the exit code (2 for a folder refused, said in one line)."""
-    from ...atomic import FolderRefused
+    from .atomic import FolderRefused
 
     try:
         staged = write_dry_run(files, out, command)
