@@ -4,6 +4,9 @@ Each ``failbench_hf/commands/<name>.py`` module defines ``HELP`` (one line), ``a
 and ``run(args) -> int``. The modules are imported only when their command runs, so ``failbench
 score`` does not pay for importing the builder, and a command whose optional dependencies are
 missing fails with its own message rather than breaking the others.
+
+A command returns its exit status, or raises; :func:`exit_code` is the one rule that turns what
+a command raises into a status (``EXIT_STATUS``), so that no command decides it for itself.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import sys
 from collections.abc import Sequence
 
 from . import commands as _commands
+from .usage import UsageError
 
 EXIT_STATUS = """exit status:
   0    done
@@ -24,6 +28,35 @@ EXIT_STATUS = """exit status:
 
 # The order in which ``failbench --help`` lists the commands.
 _ORDER = ("demo", "fixtures", "build", "eval", "score", "merge", "report", "compare", "validate")
+
+
+def exit_code(exc: BaseException) -> int | None:
+    """The exit status of a command that raised ``exc``; None for an error no rule names (a bug,
+    whose traceback is kept).
+
+    - 130: interrupted (Ctrl-C).
+    - 2, usage: a :class:`~failbench_hf.usage.UsageError`: options that contradict each other,
+      or a name the user typed that no registry holds (:class:`failbench_hf.names.UnknownName`:
+      a subset, task or detector, with its "did you mean"). argparse's own usage errors exit 2
+      before any command runs.
+    - 1, failure: the command line was right but an input cannot be used or the work failed:
+      an ``OSError`` (a missing or unwritable file), a ``ValueError`` (bad data; every input
+      error of failbench's is one), or any other error class failbench defines (a refused run
+      folder, a failed build, a backend that cannot answer).
+    """
+    if isinstance(exc, KeyboardInterrupt):
+        return 130
+    if isinstance(exc, UsageError):
+        return 2
+    if isinstance(exc, (OSError, ValueError)) or _defined_here(type(exc)):
+        return 1
+    return None
+
+
+def _defined_here(cls: type) -> bool:
+    """Whether ``cls`` or a base of it is one of failbench's own error classes, each raised on
+    purpose with a message that names what is wrong."""
+    return any(c.__module__.split(".")[0] == __package__ for c in cls.__mro__)
 
 
 def _command_names() -> list[str]:
@@ -63,14 +96,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         # --no-progress means no bar at all: the libraries' own bars too.
         with library_bars(not getattr(args, "no_progress", False)):
             return int(args._run(args) or 0)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        # The last line of defence: a path no command checks for (a name over NAME_MAX, a
-        # permission, a full disk) is the OS's message, which names the file, not a traceback.
-        print(f"failbench {args.command}: {exc}", file=sys.stderr)
-        return 2
+    except BaseException as exc:
+        code = exit_code(exc)
+        if code is None:
+            raise
+        print(f"failbench {args.command}: {_message(exc)}", file=sys.stderr)
+        return code
+
+
+def _message(exc: BaseException) -> str:
+    """The one line (and notes) an error is told in, its credentials masked: a message may
+    quote a base_url or a path with a token in it."""
+    from .eval.secrets import redact
+
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    # KeyError's str() is the repr of its key; the message is the argument itself.
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    lines = [text, *getattr(exc, "__notes__", ())]
+    return redact("\n".join(lines), [])
 
 
 if __name__ == "__main__":

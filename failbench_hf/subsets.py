@@ -168,9 +168,9 @@ def get(name: str) -> Subset:
     try:
         return SUBSETS[name]
     except KeyError:
-        from .names import did_you_mean
+        from .names import UnknownSubset, did_you_mean
 
-        raise KeyError(
+        raise UnknownSubset(
             f"unknown subset {name!r}{did_you_mean(name, SUBSETS)}; FailBench subsets are:"
             f" {', '.join(SUBSETS)}"
         ) from None

@@ -15,7 +15,7 @@ matched pairs. It is built from the primitives here, so that every rule
 from __future__ import annotations
 
 import random
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -36,6 +36,24 @@ class ShortfallError(RuntimeError):
             f"subset {subset!r}: the candidate pool cannot meet the sampling rule:\n"
             + "\n".join(lines)
         )
+
+
+class ExclusionShortfall(ShortfallError):
+    """Review exclusions a stratum has too few unselected candidates to replace.
+
+    ``drawn_whole`` maps each stratum the rule took whole (every candidate of the pool already
+    selected, so none is spare) to the excluded sample ids in it: a larger draw cannot help
+    there, only a fuller release or keeping the sample.
+    """
+
+    def __init__(
+        self,
+        subset: str,
+        shortfalls: Mapping[str, tuple[int, int]],
+        drawn_whole: Mapping[str, Sequence[str]],
+    ):
+        super().__init__(subset, shortfalls)
+        self.drawn_whole = {s: list(ids) for s, ids in drawn_whole.items()}
 
 
 def rng_for(seed: int, subset: str, *stratum: Hashable) -> random.Random:
@@ -190,8 +208,16 @@ def apply_rule(
             s: (n, len(spare.get(s, ()))) for s, n in need.items() if n > len(spare.get(s, ()))
         }
         if short:
-            raise ShortfallError(
-                rule.subset, {f"replacements in stratum {s}": v for s, v in short.items()}
+            # A stratum the rule took whole: every candidate of it in the pool is selected.
+            in_pool = Counter(rule.stratum(c) for c in ordered)
+            in_chosen = Counter(rule.stratum(c) for c in chosen)
+            whole = {
+                s: [f"{rule.subset}/{c.source_key}" for c in rejected if rule.stratum(c) == s]
+                for s in short
+                if in_pool[s] == in_chosen[s]
+            }
+            raise ExclusionShortfall(
+                rule.subset, {f"replacements in stratum {s}": v for s, v in short.items()}, whole
             )
         for s, n in sorted(need.items()):
             kept += draw(spare[s], n, rng_for(seed, rule.subset, "replace", s))

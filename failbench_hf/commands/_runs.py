@@ -71,11 +71,6 @@ def load_runs(paths: list[str], dataset: str | None) -> dict[str, Joined]:
     return runs
 
 
-def fail(command: str, exc: Exception) -> int:
-    print(f"failbench {command}: {exc}", file=sys.stderr)
-    return 2
-
-
 def dump(data: object) -> None:
     print(json.dumps(data, indent=2))
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "error-set IoU of every pair of runs, the mean over pairs, samples all runs get wrong"
 
@@ -24,14 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
     from ..results.analysis import agreement
     from ..tables import render_table
 
-    try:
-        result = agreement(load_runs(args.runs, args.dataset))
-    except (FileNotFoundError, JoinError) as exc:
-        return fail("agreement", exc)
+    result = agreement(load_runs(args.runs, args.dataset))
     if args.json:
         dump(result)
         return 0

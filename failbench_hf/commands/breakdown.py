@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "samples and each run's scores by failure origin (organic vs induced) or failure type"
 
@@ -25,19 +25,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError, reference_for
+    from ..eval.join import reference_for
     from ..results.analysis import breakdown
     from ..tables import render_table
 
-    try:
-        runs = load_runs(args.runs, args.dataset) if args.runs else {}
-        if runs:
-            ref = next(iter(runs.values())).reference
-        else:
-            ref = reference_for(args.dataset or "mini", "failbench")
-        result = breakdown(ref, runs, args.by)
-    except (FileNotFoundError, JoinError, ValueError) as exc:
-        return fail("breakdown", exc)
+    runs = load_runs(args.runs, args.dataset) if args.runs else {}
+    if runs:
+        ref = next(iter(runs.values())).reference
+    else:
+        ref = reference_for(args.dataset or "mini", "failbench")
+    result = breakdown(ref, runs, args.by)
     if args.json:
         dump(result)
         return 0

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ._runs import add_dataset_argument
 
@@ -44,24 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.dataset import RunError
     from ..results.browse.folder import build_browser
-    from ..results.browse.runs import BrowseError
 
-    try:
-        result = build_browser(
-            args.runs,
-            args.out,
-            dataset=args.dataset,
-            filters=args.filters,
-            limit=args.limit,
-            frames=args.frames,
-            thumb_side=args.thumb_size,
-            progress=not args.no_progress,
-        )
-    except (BrowseError, RunError, FileNotFoundError, ValueError) as exc:
-        print(f"failbench browse: {exc}", file=sys.stderr)
-        return 2
+    result = build_browser(
+        args.runs,
+        args.out,
+        dataset=args.dataset,
+        filters=args.filters,
+        limit=args.limit,
+        frames=args.frames,
+        thumb_side=args.thumb_size,
+        progress=not args.no_progress,
+    )
     print(
         f"wrote {result.out / 'index.html'}: {result.n_samples} samples,"
         f" {result.n_thumbnails} thumbnails, {len(result.runs)} run(s)"

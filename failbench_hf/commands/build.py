@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 
 HELP = "build the FailBench dataset (parquet + card + manifest) from source release trees"
 
@@ -66,34 +65,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..builder.emit import EmitError
-    from ..builder.manifest import ManifestError, read_exclude_file
-    from ..builder.outdir import OutDirError
-    from ..builder.pipeline import BuildError, build, print_summary
-    from ..builder.rows import MediaCheckError
-    from ..builder.sampling import ShortfallError
-    from ..schema import RowValidationError
-    from ..sources.base import SourceFormatError
+    from ..builder.manifest import read_exclude_file
+    from ..builder.pipeline import build, print_summary
     from ..subsets import parse_subset_list
 
-    # Checked here so that KeyError need not be an "expected" error below: a KeyError from deeper
-    # down is a bug and keeps its traceback instead of printing as a bare key name.
-    try:
-        parse_subset_list(args.subsets)
-    except KeyError as exc:
-        # A name on the command line that is no subset is a usage error (exit 2), as argparse's.
-        print(f"failbench build: error: {exc.args[0]}", file=sys.stderr)
-        return 2
-    expected = (
-        BuildError,
-        ManifestError,
-        SourceFormatError,
-        ShortfallError,
-        MediaCheckError,
-        RowValidationError,
-        EmitError,
-        OutDirError,
-    )
+    # An unknown name on the command line is a usage error (exit 2), said before any work.
+    parse_subset_list(args.subsets)
     try:
         exclude = read_exclude_file(args.exclude) if args.exclude else []
         result = build(
@@ -108,12 +85,11 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             shard_rows=args.shard_rows,
         )
-    except expected as exc:
-        print(f"failbench build: error: {exc}", file=sys.stderr)
-        # The builder reports a shortfall as a BuildError with the pool's size, raised from it.
-        if isinstance(exc, ShortfallError) or isinstance(exc.__cause__, ShortfallError):
-            print(SHORT_POOL_HINT, file=sys.stderr)
-        return 1
+    except Exception as exc:
+        hint = shortfall_hint(exc)
+        if hint:
+            exc.add_note(hint)  # printed under the error by the command line's exit rule
+        raise
     print_summary(result.plan)
     print(
         f"wrote {result.emitted.n} rows ({result.emitted.n_failure} failures, "
@@ -121,3 +97,30 @@ def run(args: argparse.Namespace) -> int:
         f"{result.manifest_path.name} sha256 {result.manifest_sha256[:12]}"
     )
     return 0
+
+
+def shortfall_hint(exc: BaseException) -> str | None:
+    """What would help after a shortfall (the builder raises a BuildError from it), or None."""
+    from ..builder.sampling import ExclusionShortfall, ShortfallError
+
+    short = exc if isinstance(exc, ShortfallError) else exc.__cause__
+    if not isinstance(short, ShortfallError):
+        return None
+    if not isinstance(short, ExclusionShortfall):
+        return SHORT_POOL_HINT
+    if short.drawn_whole:
+        ids = [sid for group in short.drawn_whole.values() for sid in group]
+        strata = ", ".join(short.drawn_whole)
+        return (
+            f"failbench build: the paper's rule takes stratum {strata} of {short.subset!r} whole"
+            " (every candidate in the release is selected), so an exclusion there has no"
+            " replacement and no larger draw can give one. To keep the registry's counts, take"
+            f" {', '.join(ids)} out of the --exclude file; to build without them, leave --exclude"
+            " as it is and use --whole-pool (every candidate, exclusions left out, no registry"
+            " count check: not the paper's selection)"
+        )
+    return (
+        f"failbench build: more exclusions in {short.subset!r} than its strata have unselected"
+        " candidates to replace them: take some out of the --exclude file, or check the"
+        " release is complete (`failbench sources check --sources-root ROOT`)"
+    )

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "compare two runs sample by sample: per subset A, B, delta, fixes, breaks, McNemar p"
 
@@ -29,16 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
     from ..results.analysis import compare
     from ..tables import render_table
 
-    try:
-        runs = load_runs([args.run_a, args.run_b], args.dataset)
-        (name_a, a), (name_b, b) = runs.items()
-        result = compare(a, b, crop=args.crop_set)
-    except (FileNotFoundError, JoinError) as exc:
-        return fail("compare", exc)
+    runs = load_runs([args.run_a, args.run_b], args.dataset)
+    (name_a, a), (name_b, b) = runs.items()
+    result = compare(a, b, crop=args.crop_set)
     result = {"a": name_a, "b": name_b, **result}
     if args.json:
         dump(result)

@@ -30,9 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..builder.mini import ensure_mini_dataset
-    from ..eval.dataset import RunError
     from ..eval.runner import RunOptions, run_eval
-    from ..eval.tasks import TaskConfigError
 
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="failbench-demo-"))
     print("building (or reusing) the embedded mini dataset ...", file=sys.stderr)
@@ -40,19 +38,15 @@ def run(args: argparse.Namespace) -> int:
     print(f"mini dataset: {dataset}", file=sys.stderr)
     status = 0
     for name in BASELINES:
-        try:
-            summary = run_eval(
-                RunOptions(
-                    task="failbench_mini",
-                    detector=name,
-                    out=out / name,
-                    dataset=str(dataset),
-                    progress=not args.no_progress,
-                )
+        summary = run_eval(
+            RunOptions(
+                task="failbench_mini",
+                detector=name,
+                out=out / name,
+                dataset=str(dataset),
+                progress=not args.no_progress,
             )
-        except (TaskConfigError, RunError) as exc:
-            print(f"failbench demo: {name}: {exc}", file=sys.stderr)
-            return 2
+        )
         print()
         status = max(status, summary.exit_code)
     print(f"runs written to {out} (try: failbench report {out}/* --out report.html)")

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ._runs import add_dataset_argument, fail, load_runs
+from ._runs import add_dataset_argument, load_runs
 
 HELP = "majority vote of several runs, written as a new run and scored"
 
@@ -35,55 +35,52 @@ def run(args: argparse.Namespace) -> int:
     from ..version import __version__
 
     out = Path(args.out)
-    try:
-        if (out / PREDICTIONS_FILE).exists():
-            raise JoinError(f"{out}: already holds {PREDICTIONS_FILE}; choose a new --out")
-        runs = load_runs(args.runs, args.dataset)
-        ids, preds, left_out = ensemble(runs)
-        if not ids:
-            raise JoinError("the runs have no sample in common to vote on")
-        first = next(iter(runs.values()))
-        answers = [{a.sample_id: a.prediction for a in j.answers} for j in runs.values()]
-        ref = first.reference
-        records = [
-            PredictionRecord(
-                sample_id=sid,
-                subset=ref.subset_of[sid],
-                label=ref.label_of[sid],  # the dataset's
-                prediction=pred,
-                raw_output=f"majority vote: {pred}",
-                extra={"votes": dict(zip(runs, (a[sid] for a in answers), strict=True))},
-            )
-            for sid, pred in zip(ids, preds, strict=True)
-        ]
-        first_path = Path(args.runs[0])
-        context = run_context(first_path if first_path.is_dir() else first_path.parent)
-        task = context.config["task"] if context else {"name": ref.task_name, "config": None}
-        config = {
-            "failbench_version": __version__,
-            "task": task,
-            "detector": {
-                "name": f"{args.vote}-vote",
-                "source": "failbench ensemble",
-                "config": None,
-                "members": list(runs),
-                "member_paths": [str(Path(p).resolve()) for p in args.runs],
-                "rule": VOTE_RULE,
-            },
-            "dataset": {
-                "spec": ref.spec,
-                "location": ref.location,
-                "fingerprint": ref.fingerprint,
-            },
-            "shard": context.config.get("shard") if context else None,
-        }
-        out.mkdir(parents=True, exist_ok=True)
-        write_config(out, config)
-        write_text_atomic(out / PREDICTIONS_FILE, "".join(r.to_json() + "\n" for r in records))
-        joined = join_path(out, dataset=args.dataset)
-        results = score_joined(joined)
-    except (FileNotFoundError, JoinError, OSError) as exc:
-        return fail("ensemble", exc)
+    if (out / PREDICTIONS_FILE).exists():
+        raise JoinError(f"{out}: already holds {PREDICTIONS_FILE}; choose a new --out")
+    runs = load_runs(args.runs, args.dataset)
+    ids, preds, left_out = ensemble(runs)
+    if not ids:
+        raise JoinError("the runs have no sample in common to vote on")
+    first = next(iter(runs.values()))
+    answers = [{a.sample_id: a.prediction for a in j.answers} for j in runs.values()]
+    ref = first.reference
+    records = [
+        PredictionRecord(
+            sample_id=sid,
+            subset=ref.subset_of[sid],
+            label=ref.label_of[sid],  # the dataset's
+            prediction=pred,
+            raw_output=f"majority vote: {pred}",
+            extra={"votes": dict(zip(runs, (a[sid] for a in answers), strict=True))},
+        )
+        for sid, pred in zip(ids, preds, strict=True)
+    ]
+    first_path = Path(args.runs[0])
+    context = run_context(first_path if first_path.is_dir() else first_path.parent)
+    task = context.config["task"] if context else {"name": ref.task_name, "config": None}
+    config = {
+        "failbench_version": __version__,
+        "task": task,
+        "detector": {
+            "name": f"{args.vote}-vote",
+            "source": "failbench ensemble",
+            "config": None,
+            "members": list(runs),
+            "member_paths": [str(Path(p).resolve()) for p in args.runs],
+            "rule": VOTE_RULE,
+        },
+        "dataset": {
+            "spec": ref.spec,
+            "location": ref.location,
+            "fingerprint": ref.fingerprint,
+        },
+        "shard": context.config.get("shard") if context else None,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    write_config(out, config)
+    write_text_atomic(out / PREDICTIONS_FILE, "".join(r.to_json() + "\n" for r in records))
+    joined = join_path(out, dataset=args.dataset)
+    results = score_joined(joined)
     title = f"{args.vote} vote of {', '.join(runs)} ({out})"
     # The table of an incomplete vote carries the coverage paragraph already.
     print(write_results(out, results, records, title, joined))

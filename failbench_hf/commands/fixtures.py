@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 
 HELP = "write tiny native-layout release trees for the FailBench sources (offline test data)"
 
@@ -39,18 +38,10 @@ def run(args: argparse.Namespace) -> int:
     from .. import fixtures
     from ..subsets import parse_subset_list
 
-    try:
-        names = parse_subset_list(args.subsets)
-    except KeyError as exc:
-        print(f"failbench fixtures: error: {exc.args[0]}", file=sys.stderr)
-        return 2
-    try:
-        root = fixtures.write(
-            args.out, args.scale, subsets=names, seed=args.seed, progress=not args.no_progress
-        )
-    except FileExistsError as exc:
-        print(f"failbench fixtures: error: {exc}", file=sys.stderr)
-        return 1
+    names = parse_subset_list(args.subsets)
+    root = fixtures.write(
+        args.out, args.scale, subsets=names, seed=args.seed, progress=not args.no_progress
+    )
     print(f"wrote {args.scale} fixture trees for {len(names)} source(s) under {root}")
     # The next step, with what this scale needs: a mini pool cannot meet the paper's sampling.
     words = ["failbench", "build", "--sources-root", str(root), "--out", "DIR"]

@@ -14,16 +14,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.dataset import RunError
     from ..eval.merge import merge_runs
-    from ..eval.predictions import PredictionsFormatError
     from ..eval.rundir import FAILURES_FILE
 
-    try:
-        summary = merge_runs(args.runs, args.out)
-    except (RunError, PredictionsFormatError, OSError) as exc:
-        print(f"failbench merge: {exc}", file=sys.stderr)
-        return 2
+    summary = merge_runs(args.runs, args.out)
     # What results.txt says: an incomplete merge is headed so, as eval and ensemble head theirs.
     print(summary.table)
     if summary.missing_shards:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "Spearman rank correlation of the runs' real and sim macro averages"
 
@@ -44,29 +44,25 @@ def _note_runs_off_the_benchmark(runs: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
     from ..results.analysis import domain_spread, panel_macros, rank_correlation, subset_cells
     from ..results.leaderboard.board import reported_panel
     from ..subsets import PAPER_ORDER
     from ..tables import render_table
 
-    try:
-        joined = load_runs(args.runs, args.dataset) if args.runs else {}
-        macros = panel_macros(joined)
-        cells = {name: subset_cells(j) for name, j in joined.items()}
-        if args.reported:
-            _note_runs_off_the_benchmark(joined)
-            for row in reported_panel():
-                name = f"{row['model']} (reported)"
-                macros[name] = {
-                    "macro_ba_real": row["macro_ba_real"],
-                    "macro_ba_sim": row["macro_ba_sim"],
-                }
-                cells[name] = {s: row[s] for s in PAPER_ORDER}
-        result = rank_correlation(macros)
-        result["spread"] = domain_spread(cells) if len(cells) > 1 else None
-    except (FileNotFoundError, JoinError, ValueError) as exc:
-        return fail("rank", exc)
+    joined = load_runs(args.runs, args.dataset) if args.runs else {}
+    macros = panel_macros(joined)
+    cells = {name: subset_cells(j) for name, j in joined.items()}
+    if args.reported:
+        _note_runs_off_the_benchmark(joined)
+        for row in reported_panel():
+            name = f"{row['model']} (reported)"
+            macros[name] = {
+                "macro_ba_real": row["macro_ba_real"],
+                "macro_ba_sim": row["macro_ba_sim"],
+            }
+            cells[name] = {s: row[s] for s in PAPER_ORDER}
+    result = rank_correlation(macros)
+    result["spread"] = domain_spread(cells) if len(cells) > 1 else None
     if args.json:
         dump(result)
         return 0

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "reasoning-trace length (characters) of right vs wrong answers, per run"
 
@@ -21,14 +21,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
     from ..results.analysis import reasoning_lengths
     from ..tables import render_table
 
-    try:
-        result = {n: reasoning_lengths(j) for n, j in load_runs(args.runs, args.dataset).items()}
-    except (FileNotFoundError, JoinError) as exc:
-        return fail("reasoning", exc)
+    result = {n: reasoning_lengths(j) for n, j in load_runs(args.runs, args.dataset).items()}
     if args.json:
         dump(result)
         return 0

@@ -4,7 +4,6 @@ scored against the dataset's labels (each run's own dataset, or ``--dataset``)."
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ._runs import add_bootstrap_arguments, add_dataset_argument
 
@@ -20,8 +19,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.dataset import RunError
-    from ..eval.predictions import PredictionsFormatError
     from ..results.report import write_report
 
     try:
@@ -33,11 +30,9 @@ def run(args: argparse.Namespace) -> int:
             bootstrap=args.bootstrap,
             seed=args.seed,
         )
-    except (PredictionsFormatError, FileNotFoundError, ValueError, RunError) as exc:
-        print(f"failbench report: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:  # a full disk, a read-only folder: the old report, if any, is intact
-        print(f"failbench report: cannot write {args.out}: {exc}", file=sys.stderr)
-        return 2
+    except OSError as exc:
+        if exc.filename is None:  # a full disk at fsync: the OS does not say which file
+            exc.add_note(f"(writing {args.out}; the old report, if any, is intact)")
+        raise
     print(f"wrote {path}")
     return 0

@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import re
 
-from ._runs import add_dataset_argument, dump, fail, fmt, load_runs
+from ..usage import UsageError
+from ._runs import add_dataset_argument, dump, fmt, load_runs
 
 HELP = "accuracy of a run's class recalls on one subset under another class prior"
 
@@ -32,29 +33,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def parse_prior(text: str) -> tuple[float, float]:
     m = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*:\s*(\d+(?:\.\d+)?)\s*", text)
     if not m or float(m.group(1)) + float(m.group(2)) <= 0:
-        raise ValueError(f"--prior {text!r}: expected FAIL:SUCC counts, e.g. 960:244")
+        raise UsageError(f"--prior {text!r}: expected FAIL:SUCC counts, e.g. 960:244")
     return float(m.group(1)), float(m.group(2))
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
     from ..results.analysis import class_recalls, reweight
-    from ..subsets import SUBSETS
+    from ..subsets import get
 
-    try:
-        if args.subset not in SUBSETS:
-            raise ValueError(f"--subset {args.subset!r}: not a FailBench subset")
-        n_fail, n_succ = parse_prior(args.prior)
-        ((name, joined),) = load_runs([args.run], args.dataset).items()
-        recalls = class_recalls(joined, args.subset)
-        if recalls["failure_recall"] is None or recalls["success_recall"] is None:
-            raise ValueError(
-                f"subset {args.subset!r} has {recalls['n_failure']} failures and"
-                f" {recalls['n_success']} successes answered: both recalls are needed"
-            )
-        value = reweight(recalls["failure_recall"], recalls["success_recall"], n_fail, n_succ)
-    except (FileNotFoundError, JoinError, ValueError) as exc:
-        return fail("reweight", exc)
+    get(args.subset)  # an unknown name is a usage error, with the close ones
+    n_fail, n_succ = parse_prior(args.prior)
+    ((name, joined),) = load_runs([args.run], args.dataset).items()
+    recalls = class_recalls(joined, args.subset)
+    if recalls["failure_recall"] is None or recalls["success_recall"] is None:
+        raise ValueError(
+            f"subset {args.subset!r} has {recalls['n_failure']} failures and"
+            f" {recalls['n_success']} successes answered: both recalls are needed"
+        )
+    value = reweight(recalls["failure_recall"], recalls["success_recall"], n_fail, n_succ)
     balanced = (recalls["failure_recall"] + recalls["success_recall"]) / 2
     result = {
         "run": name,

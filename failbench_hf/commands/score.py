@@ -60,25 +60,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.dataset import RunError
-    from ..eval.join import JoinError, counts_of, results_with_coverage, score_path
+    from ..eval.join import counts_of, results_with_coverage, score_path
     from ..eval.predictions import resolve_predictions_path
     from ..tables import format_results_table
 
-    try:
-        path = resolve_predictions_path(args.predictions)
-        results, joined = score_path(
-            path,
-            dataset=args.dataset,
-            task=args.task,
-            subsets=[x.strip() for x in args.subsets.split(",")] if args.subsets else None,
-            invalid=args.invalid,
-            bootstrap=args.bootstrap,
-            seed=args.seed,
-        )
-    except (FileNotFoundError, JoinError, RunError) as exc:
-        print(f"failbench score: {exc}", file=sys.stderr)
-        return 2
+    path = resolve_predictions_path(args.predictions)
+    results, joined = score_path(
+        path,
+        dataset=args.dataset,
+        task=args.task,
+        subsets=[x.strip() for x in args.subsets.split(",")] if args.subsets else None,
+        invalid=args.invalid,
+        bootstrap=args.bootstrap,
+        seed=args.seed,
+    )
     if args.json:
         print(json.dumps(results_with_coverage(results, joined), indent=2))
     else:

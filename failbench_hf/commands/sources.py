@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 HELP = "check downloaded source releases before a build, or fetch the ones on the HF Hub"
 
@@ -52,13 +51,8 @@ def _subsets(args: argparse.Namespace) -> list[str] | None:
 
 def _check(args: argparse.Namespace) -> int:
     from ..builder.check import check_sources, format_report, format_summary
-    from ..builder.pipeline import BuildError
 
-    try:
-        reports = check_sources(args.sources_root, _subsets(args), progress=not args.no_progress)
-    except BuildError as exc:
-        print(f"failbench sources check: error: {exc}", file=sys.stderr)
-        return 1
+    reports = check_sources(args.sources_root, _subsets(args), progress=not args.no_progress)
     for r in reports:
         print(format_report(r))
         print()
@@ -67,24 +61,16 @@ def _check(args: argparse.Namespace) -> int:
 
 
 def _fetch(args: argparse.Namespace) -> int:
-    from ..sources.fetch import FetchError, fetch_sources
+    from ..sources.fetch import fetch_sources
 
-    try:
-        ok = fetch_sources(
-            args.sources_root,
-            _subsets(args),
-            dry_run=args.dry_run,
-            progress=not args.no_progress,
-        )
-    except FetchError as exc:
-        print(f"failbench sources fetch: error: {exc}", file=sys.stderr)
-        return 1
+    ok = fetch_sources(
+        args.sources_root,
+        _subsets(args),
+        dry_run=args.dry_run,
+        progress=not args.no_progress,
+    )
     return 0 if ok else 1
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return args._action(args)
-    except KeyError as exc:  # an unknown subset name, from parse_subset_list
-        print(f"failbench sources: error: {exc.args[0]}", file=sys.stderr)
-        return 1
+    return args._action(args)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import shlex
-import sys
 
 HELP = "write a leaderboard submission (predictions without labels + metadata) from a run"
 
@@ -31,23 +30,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..eval.join import JoinError
-    from ..results.leaderboard.submission import SubmissionError, make_submission
+    from ..results.leaderboard.submission import make_submission
 
-    try:
-        out = make_submission(
-            args.run,
-            args.out,
-            model=args.model,
-            revision=args.revision,
-            model_type=args.model_type,
-            weights=args.weights,
-            params=args.params,
-            dataset=args.dataset,
-        )
-    except (FileNotFoundError, JoinError, SubmissionError) as exc:
-        print(f"failbench submit: {exc}", file=sys.stderr)
-        return 2
+    out = make_submission(
+        args.run,
+        args.out,
+        model=args.model,
+        revision=args.revision,
+        model_type=args.model_type,
+        weights=args.weights,
+        params=args.params,
+        dataset=args.dataset,
+    )
     print(f"submission written to {out} (check it with: {_validate_command(args, out)})")
     return 0
 

@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 from ..scoring import INVALID_DEFAULT, ScoringInputError, score
 from ..subsets import PAPER_ORDER
 from ..tables import subset_counts
+from ..usage import UsageError
 from .dataset import RunError, made_dataset, open_dataset, select_samples
 from .prediction_lines import (
     SHOWN,
@@ -85,6 +86,15 @@ __all__ = [
 
 class JoinError(ValueError):
     """Answers that cannot be scored against the dataset; the message names what is wrong."""
+
+
+class JoinUsageError(JoinError, UsageError):
+    """A task or ``--subsets`` the command line names that is none: a usage error (exit 2)."""
+
+
+def _join_error(exc: Exception) -> JoinError:
+    """``exc`` (a task's or dataset's error) as a JoinError, a usage error if it was one."""
+    return (JoinUsageError if isinstance(exc, UsageError) else JoinError)(str(exc))
 
 
 def name_some(items: Sequence[str], shown: int = SHOWN) -> str:
@@ -180,7 +190,7 @@ def reference_for(
             return _REFERENCES[key]
         data = open_dataset(dataset, task_cfg)
     except (RunError, TaskConfigError) as exc:
-        raise JoinError(str(exc)) from exc
+        raise _join_error(exc) from exc
     reference = reference_of(data, task_cfg, dataset, detector=detector, shard=shard)
     if state is not None:
         _REFERENCES[key] = reference
@@ -575,11 +585,11 @@ def _narrowed(task: Any, subsets: Sequence[str]) -> TaskConfig:
     try:
         cfg = task if isinstance(task, TaskConfig) else load_task(task)
     except TaskConfigError as exc:
-        raise JoinError(str(exc)) from exc
+        raise _join_error(exc) from exc
     wanted = list(dict.fromkeys(subsets))
     unknown = [s for s in wanted if s not in cfg.subsets]
     if unknown or not wanted:
-        raise JoinError(
+        raise JoinUsageError(
             f"--subsets: {', '.join(unknown) or '(none given)'} not among task {cfg.name!r}'s"
             f" subsets ({', '.join(cfg.subsets)})"
         )

@@ -28,6 +28,7 @@ from typing import Any
 
 import yaml
 
+from ..names import UnknownName
 from ..resources import bundled_path
 from ..safe_yaml import YamlLoadError, not_utf8_message, safe_load_bounded
 from ..scoring import INVALID_DEFAULT, INVALID_POLICIES
@@ -40,6 +41,10 @@ DEFAULT_DATASET = "metric-ai-lab/failbench"
 
 class TaskConfigError(ValueError):
     """A task or detector YAML that cannot be used; the message names the file and the key."""
+
+
+class UnknownConfigName(TaskConfigError, UnknownName):
+    """A task or detector name that is neither a YAML file nor bundled: a usage error."""
 
 
 def tasks_dir() -> Path:
@@ -604,7 +609,7 @@ def find_yaml(name_or_path: str | Path, kind: str) -> Path:
     from ..names import did_you_mean
 
     names = sorted(p.stem for p in folder.glob("*.yaml"))
-    raise TaskConfigError(
+    raise UnknownConfigName(
         f"unknown {kind} {text!r}{did_you_mean(text, names)}: not a file, and not bundled in"
         f" {folder}; bundled: {', '.join(names)}"
     )

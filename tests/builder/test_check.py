@@ -104,7 +104,7 @@ def test_skipped_items_are_reported(tmp_path):
 def test_bad_arguments(tmp_path, capsys):
     assert main(["sources", "check", "--sources-root", str(tmp_path / "nope")]) == 1
     assert "the sources root is not a folder" in capsys.readouterr().err
-    assert main(["sources", "check", "--sources-root", str(tmp_path), "robofake"]) == 1
+    assert main(["sources", "check", "--sources-root", str(tmp_path), "robofake"]) == 2
     assert "robofake" in capsys.readouterr().err
 
 

@@ -20,7 +20,7 @@ LONG = "a" * 300  # over NAME_MAX (255) on every common file system: ENAMETOOLON
 )
 def test_a_file_name_too_long_is_a_message_naming_it(argv, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    assert main(argv) == 2
+    assert main(argv) == 1
     err = capsys.readouterr().err
     assert err.startswith(f"failbench {argv[0]}: ") and "File name too long" in err
     assert LONG in err and "Traceback" not in err

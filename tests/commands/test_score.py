@@ -56,7 +56,7 @@ def test_labels_set_to_the_predictions_are_refused(run_copy, capsys):
     for r in records:
         r["label"] = r["prediction"]  # what scores 1.000 when the file's labels are trusted
     write_lines(run_copy, records)
-    assert main(["score", str(run_copy)]) == 2
+    assert main(["score", str(run_copy)]) == 1
     err = capsys.readouterr().err
     assert f"{len(changed)} label(s) disagree with the dataset's" in err
     assert repr(changed[0]) in err
@@ -76,7 +76,7 @@ def test_a_file_without_labels_is_scored_from_the_dataset(random_run, tmp_path, 
     del out["coverage"]
     assert out == pytest.approx(dataset_score(random_run))
     # Without a dataset there are no labels: an error, not a score.
-    assert main(["score", str(stripped)]) == 2
+    assert main(["score", str(stripped)]) == 1
     assert "give --dataset" in capsys.readouterr().err
 
 
@@ -93,7 +93,7 @@ def test_invented_ids_are_an_error_naming_them(run_copy, capsys):
         for i in range(40)
     ]
     write_lines(run_copy, records + fake)
-    assert main(["score", str(run_copy)]) == 2
+    assert main(["score", str(run_copy)]) == 1
     err = capsys.readouterr().err
     assert "40 sample id(s) not in dataset" in err and "'phail/invented_0'" in err
 
@@ -103,7 +103,7 @@ def test_a_typo_in_one_id_is_named(run_copy, capsys):
     original = records[3]["sample_id"]
     records[3]["sample_id"] = original + "x"
     write_lines(run_copy, records)
-    assert main(["score", str(run_copy)]) == 2
+    assert main(["score", str(run_copy)]) == 1
     err = capsys.readouterr().err
     assert f"{original + 'x'!r} (line 4)" in err
 
@@ -150,15 +150,15 @@ def test_a_dataset_lacking_subsets_gives_no_macro(tmp_path, capsys):
 
 
 def test_bad_lines_are_named(tmp_path, capsys):
-    assert main(["score", str(tmp_path)]) == 2
+    assert main(["score", str(tmp_path)]) == 1
     assert "no predictions file" in capsys.readouterr().err
     bad = tmp_path / "p.jsonl"
     bad.write_text('{"sample_id": "phail/a", "prediction": 0}\n{"sample_id": "phail/b"}\n')
-    assert main(["score", str(bad), "--dataset", "mini"]) == 2
+    assert main(["score", str(bad), "--dataset", "mini"]) == 1
     err = capsys.readouterr().err
     assert "p.jsonl:2: sample 'phail/b' has no prediction" in err
     bad.write_text('{"sample_id": "phail/a", "prediction": 3}\n')
-    assert main(["score", str(bad), "--dataset", "mini"]) == 2
+    assert main(["score", str(bad), "--dataset", "mini"]) == 1
     assert "prediction must be 0 (failure), 1 (success) or -1" in capsys.readouterr().err
 
 

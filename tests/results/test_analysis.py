@@ -213,7 +213,7 @@ def test_ensemble_writes_a_run_scored_like_any(runs, tmp_path, capsys):
     tie = tmp_path / "tie"
     assert main(["ensemble", str(runs["fail"]), str(runs["succ"]), "--out", str(tie)]) == 0
     assert json.loads((tie / "results.json").read_text())["n_invalid"] == 55
-    assert main(["ensemble", str(runs["fail"]), str(runs["succ"]), "--out", str(tie)]) == 2
+    assert main(["ensemble", str(runs["fail"]), str(runs["succ"]), "--out", str(tie)]) == 1
 
 
 def test_an_ensemble_of_partial_runs_states_its_coverage_as_eval_does(tmp_path, capsys):
@@ -304,7 +304,7 @@ def test_an_analysis_refuses_a_run_with_tampered_labels(runs, capsys):
     bad = constructed_run(runs["root"] / "bad", runs["fail"], lambda s, sub, lab: lab)
     text = (bad / "predictions.jsonl").read_text().replace('"label": 0', '"label": 1', 1)
     (bad / "predictions.jsonl").write_text(text)
-    assert main(["agreement", str(runs["fail"]), str(bad)]) == 2
+    assert main(["agreement", str(runs["fail"]), str(bad)]) == 1
     assert "disagree with the dataset" in capsys.readouterr().err
     assert score_joined(join_path(runs["perfect"]))["macro_ba"] == 1.0
 

@@ -525,7 +525,7 @@ def test_bad_input_is_a_clear_error(mini, runs, tmp_path, capsys):
         tmp_path / "bad",
         [{"sample_id": "rh20t/not-there", "subset": "rh20t", "label": 0, "prediction": 0}],
     )
-    assert main(["browse", str(bad), "--dataset", "mini", "--out", str(tmp_path / "o1")]) == 2
+    assert main(["browse", str(bad), "--dataset", "mini", "--out", str(tmp_path / "o1")]) == 1
     err = capsys.readouterr().err
     assert "rh20t/not-there" in err and "not in dataset" in err and str(bad) in err
     assert "with --dataset" not in err  # it was given: no hint to give it
@@ -546,11 +546,11 @@ def test_out_is_never_a_folder_it_did_not_write(mini, runs, tmp_path, capsys):
     mine = tmp_path / "thesis"
     mine.mkdir()
     (mine / "chapter1.tex").write_text("precious")
-    assert main(["browse", "--dataset", "mini", "--limit", "2", "--out", str(mine)]) == 2
+    assert main(["browse", "--dataset", "mini", "--limit", "2", "--out", str(mine)]) == 1
     assert "refusing to replace it" in capsys.readouterr().err
     assert (mine / "chapter1.tex").read_text() == "precious" and len(list(mine.iterdir())) == 1
     # A run folder is not replaced either.
-    assert main(["browse", "--dataset", "mini", "--limit", "2", "--out", str(paths[1])]) == 2
+    assert main(["browse", "--dataset", "mini", "--limit", "2", "--out", str(paths[1])]) == 1
     assert (paths[1] / "predictions.jsonl").is_file()
     # A browser folder is rebuilt in place, with nothing left behind, and what a killed build
     # left (its staging folder, named after its dead process) is cleaned up.

@@ -9,6 +9,7 @@ import io
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -75,7 +76,7 @@ def test_submit_refuses_an_incomplete_run(subs, tmp_path, capsys):
     lines = (run / "predictions.jsonl").read_text().splitlines(keepends=True)
     (run / "predictions.jsonl").write_text("".join(lines[:20]))
     args = ["submit", str(run), "--out", str(tmp_path / "s"), "--model", "a/b"]
-    assert main(args) == 2
+    assert main(args) == 1
     assert "needs every sample of the dataset" in capsys.readouterr().err
     assert (
         main(["submit", str(subs[1]["fail"]), "--out", str(tmp_path / "s"), "--model", "nope"]) == 2
@@ -88,7 +89,7 @@ def test_submit_refuses_a_run_made_on_another_dataset_version(subs, tmp_path, ca
     config = json.loads((run / "config.json").read_text())
     config["dataset"]["fingerprint"] = "sha256-content:" + "0" * 32 + ":55"
     (run / "config.json").write_text(json.dumps(config))
-    assert main(["submit", str(run), "--out", str(tmp_path / "s"), "--model", "a/b"]) == 2
+    assert main(["submit", str(run), "--out", str(tmp_path / "s"), "--model", "a/b"]) == 1
     assert "the run was made on dataset fingerprint sha256-content:000" in capsys.readouterr().err
     # Scoring it says so too, and takes the labels from the dataset it opens.
     assert main(["score", str(run)]) == 0
@@ -339,7 +340,8 @@ def _rewrite_meta(folder: Path, **changes) -> dict:
 def _board(root: Path, out: Path, *extra: str) -> tuple[int, dict]:
     code = main(["leaderboard", str(root), "--out", str(out), "--bootstrap", "0", "--no-progress",
                  *extra])  # fmt: skip
-    data = json.loads((out / "leaderboard.json").read_text()) if code != 2 else {}
+    board = out / "leaderboard.json"
+    data = json.loads(board.read_text()) if board.exists() else {}
     return code, data
 
 
@@ -391,10 +393,27 @@ def test_every_submission_is_scored_against_one_reference(subs, tmp_path, capsys
     )
     page = (tmp_path / "b" / "leaderboard.html").read_text()
     assert page.count('<td data-value="mini" class="text">mini</td>') == 2
-    # Without --dataset the reference is the benchmark, never each submission's own.
+    # Without --dataset, submissions that name different datasets are scored on the benchmark,
+    # never each on its own: offline it cannot be opened (exit 1), said with a board that can.
     code, _ = _board(root, tmp_path / "c")
-    assert code == 2
-    assert "metric-ai-lab/failbench@main cannot be resolved" in capsys.readouterr().err
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "no --dataset: scored on the benchmark, metric-ai-lab/failbench (from the Hub)" in err
+    assert "metric-ai-lab/failbench@main cannot be resolved" in err
+    words = shlex.split(err.split("made on mini, run: ", 1)[1].split(";", 1)[0])
+    assert main(words[1:]) == 1  # as printed: the board on mini, the cheat rejected
+    assert json.loads((tmp_path / "c" / "leaderboard.json").read_text())["rejected"]
+
+
+def test_a_board_of_submissions_all_on_mini_is_scored_on_mini_offline(subs, tmp_path, capsys):
+    """What a researcher expects of ``failbench leaderboard SUBS --out B`` with no --dataset:
+    their submissions, all made on mini, ranked on mini, with no trip to the Hub."""
+    code, data = _board(subs[0] / "subs", tmp_path / "b")
+    assert code == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no --dataset: scored on mini, the dataset all 2 submission(s) under" in err
+    assert {r["dataset"] for r in data["rows"] if r["kind"] == "submission"} == {"mini"}
+    assert not data["rejected"]
 
 
 def test_eval_results_name_the_hub_dataset_and_commit_scored(tmp_path):

@@ -105,14 +105,14 @@ def test_iou_diagonal_is_undefined_for_a_run_without_errors():
 
 
 def test_report_rejects_a_missing_run(tmp_path, capsys):
-    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r.html")]) == 2
+    assert main(["report", str(tmp_path / "none"), "--out", str(tmp_path / "r.html")]) == 1
     assert "no predictions file" in capsys.readouterr().err
 
 
 def test_report_names_a_damaged_config(tiny_dataset, tmp_path, capsys):
     _run(tiny_dataset, tmp_path / "r", "always-failure")
     (tmp_path / "r" / "config.json").write_text("{truncated")
-    assert main(["report", str(tmp_path / "r"), "--out", str(tmp_path / "r.html")]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(tmp_path / "r.html")]) == 1
     assert f"{tmp_path / 'r' / 'config.json'}: not a run config" in capsys.readouterr().err
 
 
@@ -163,7 +163,7 @@ def test_labels_written_in_the_records_are_never_the_reports(tiny_dataset, tmp_p
     lines.append({"sample_id": "rh20t/forged", "subset": "rh20t", "label": 0, "prediction": 0,
                   "raw_output": "failure"})  # fmt: skip
     preds.write_text("".join(json.dumps(x) + "\n" for x in lines))
-    assert main(["report", str(tmp_path / "r"), "--out", str(out)]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "'rh20t/forged'" in err and "not in dataset" in err and out.read_bytes() == before
 
@@ -239,7 +239,7 @@ def test_several_runs_get_a_paired_comparison_and_agreement(tmp_path):
     assert "<li>rh20t/s4</li><li>rh20t/s7</li>" in page
     assert "Mean IoU over the 3 pair(s)" in page
     # Without a run config there is no dataset to take labels from: said, not guessed.
-    assert main(["report", str(da), "--out", str(tmp_path / "r2.html")]) == 2
+    assert main(["report", str(da), "--out", str(tmp_path / "r2.html")]) == 1
 
 
 def test_runs_that_cannot_be_paired_still_get_their_own_sections(
@@ -277,14 +277,14 @@ def test_report_never_overwrites_predictions_or_other_files(tiny_dataset, tmp_pa
     _run(tiny_dataset, tmp_path / "r", "always-failure")
     preds = tmp_path / "r" / "predictions.jsonl"
     before = preds.read_bytes()
-    assert main(["report", str(tmp_path / "r"), "--out", str(preds)]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(preds)]) == 1
     assert "predictions file" in capsys.readouterr().err and preds.read_bytes() == before
     thesis = tmp_path / "thesis.html"
     thesis.write_text("<html>mine</html>")
-    assert main(["report", str(tmp_path / "r"), "--out", str(thesis)]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(thesis)]) == 1
     assert "not a failbench report" in capsys.readouterr().err
     assert thesis.read_text() == "<html>mine</html>"
-    assert main(["report", str(tmp_path / "r"), "--out", str(tmp_path)]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(tmp_path)]) == 1
     assert "is a folder" in capsys.readouterr().err
     # A report is replaced by a new one.
     out = tmp_path / "report.html"
@@ -307,7 +307,7 @@ def test_a_failed_write_leaves_the_old_report_whole(tiny_dataset, tmp_path, caps
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(failbench_hf.atomic.os, "fsync", full_disk)
-    assert main(["report", str(tmp_path / "r"), "--out", str(out), "--title", "new"]) == 2
+    assert main(["report", str(tmp_path / "r"), "--out", str(out), "--title", "new"]) == 1
     assert "No space left on device" in capsys.readouterr().err
     assert out.read_bytes() == good
     # No temp file of the atomic write is left (the per-test cache folder is the fixture's).

@@ -56,6 +56,7 @@ from .pages import count_samples, index_foot, index_head, index_row, page_open, 
 from .runs import (
     BrowseError,
     BrowseRun,
+    BrowseUsageError,
     Details,
     Filter,
     dataset_spec,
@@ -171,9 +172,9 @@ def build_browser(
     from ...judge.task import episode_of, is_judged_run, judged_task
 
     if frames < 1:
-        raise BrowseError(f"--frames must be at least 1, got {frames}")
+        raise BrowseUsageError(f"--frames must be at least 1, got {frames}")
     if thumb_side < 16:
-        raise BrowseError(f"--thumb-size must be at least 16 pixels, got {thumb_side}")
+        raise BrowseUsageError(f"--thumb-size must be at least 16 pixels, got {thumb_side}")
     out = Path(out)
     _check_out(out)
     parsed = [f if isinstance(f, Filter) else parse_filter(f) for f in filters]

@@ -18,11 +18,18 @@ from typing import Any
 from ...eval.join import JoinError, Reference, check_joined, join
 from ...eval.prediction_lines import Answer, PredictionsFormatError, run_parser
 from ...eval.predictions import read_answers, resolve_predictions_path
+from ...names import did_you_mean
 from ...subsets import LABEL_NAMES, SUBSETS
+from ...usage import UsageError
 
 
 class BrowseError(ValueError):
     """Bad input for ``failbench browse``; the message names the file, sample or option."""
+
+
+class BrowseUsageError(BrowseError, UsageError):
+    """An option spelled wrong or one the runs given cannot serve (``--filter disagree`` with one
+    run): the command line's mistake, not the data's."""
 
 
 # --- runs --------------------------------------------------------------------------------------
@@ -76,24 +83,29 @@ def parse_filter(text: str) -> Filter:
     key, sep, value = text.partition("=")
     if sep and key == "subset":
         if value not in SUBSETS:
-            raise BrowseError(f"--filter {text}: unknown subset; choose from {', '.join(SUBSETS)}")
+            raise BrowseUsageError(
+                f"--filter {text}: unknown subset{did_you_mean(value, SUBSETS)};"
+                f" choose from {', '.join(SUBSETS)}"
+            )
         return Filter("subset", value)
     if sep and key == "verdict":
         # The episodes a run called failures (or successes): what a judged run is read for.
         verdicts = {LABEL_NAMES[0]: 0, LABEL_NAMES[1]: 1, "invalid": -1}
         if value not in verdicts:
-            raise BrowseError(f"--filter {text}: verdict is failure, success or invalid")
+            raise BrowseUsageError(f"--filter {text}: verdict is failure, success or invalid")
         return Filter("verdict", verdicts[value])
     if sep and key == "failure_type":
         if not value:
-            raise BrowseError(f"--filter {text}: give the failure type, e.g. failure_type=slip")
+            raise BrowseUsageError(
+                f"--filter {text}: give the failure type, e.g. failure_type=slip"
+            )
         return Filter("failure_type", value)
     if sep and key == "label":
         names = {"0": 0, "1": 1, LABEL_NAMES[0]: 0, LABEL_NAMES[1]: 1}
         if value not in names:
-            raise BrowseError(f"--filter {text}: label is failure, success, 0 or 1")
+            raise BrowseUsageError(f"--filter {text}: label is failure, success, 0 or 1")
         return Filter("label", names[value])
-    raise BrowseError(
+    raise BrowseUsageError(
         f"--filter {text!r}: expected all-wrong, any-wrong, disagree, subset=S, label=L,"
         " verdict=V or failure_type=T"
     )
@@ -140,7 +152,7 @@ def select_samples(
     needs = {"all-wrong": 1, "any-wrong": 1, "disagree": 2}
     for f in filters:
         if len(runs) < needs.get(f.kind, 0):
-            raise BrowseError(
+            raise BrowseUsageError(
                 f"--filter {f.kind} needs at least {needs[f.kind]} run(s); {len(runs)} given"
             )
     picked = [

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import os
+from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -28,6 +29,7 @@ from .reference import (
     PAPER_DATASET,
     PAPER_N,
     comparable_with_paper,
+    is_hub_dataset,
     leaderboard_reference,
     reference_summary,
 )
@@ -35,6 +37,7 @@ from .submission import (
     METADATA_FILE,
     SubmissionError,
     Validation,
+    claimed_dataset,
     parse_params,
     validate_submission,
 )
@@ -140,6 +143,27 @@ def find_submissions(root: str | Path) -> list[Path]:
     return sorted(found)
 
 
+def default_dataset(root: str | Path) -> tuple[str, str]:
+    """The one reference of a board given no ``--dataset``, and the sentence that says why.
+
+    The dataset every submission under ``root`` names, when they all name the same one and it
+    can be opened by name (``mini``, a Hub id): a researcher's board of their own runs on mini
+    is scored on mini, offline. Otherwise the benchmark; the submissions made on anything else
+    are rejected as ever, each saying what it was made on.
+    """
+    claimed = Counter(claimed_dataset(folder) for folder in find_submissions(root))
+    if len(claimed) == 1:
+        (only,) = claimed
+        if only == "mini" or is_hub_dataset(only):
+            n = claimed[only]
+            return only, f"scored on {only}, the dataset all {n} submission(s) under {root} name"
+    named = ", ".join(f"{d or 'none'} ({n})" for d, n in sorted(claimed.items(), key=str))
+    return BENCHMARK_DATASET, (
+        f"scored on the benchmark, {BENCHMARK_DATASET} (from the Hub); the submissions under"
+        f" {root} name {named or 'no dataset'}"
+    )
+
+
 def build_leaderboard(
     root: str | Path,
     dataset: str | None = None,
@@ -153,8 +177,10 @@ def build_leaderboard(
     """Validate and score every submission under ``root`` against ONE reference; add the
     paper's rows.
 
-    The reference is ``dataset`` (given once, for every submission) or the benchmark
-    (:data:`BENCHMARK_DATASET` at ``revision``, default ``main``, pinned to its commit).
+    The reference is ``dataset`` (given once, for every submission), else
+    :func:`default_dataset`'s (the submissions' one dataset, or the benchmark,
+    :data:`BENCHMARK_DATASET`); a Hub dataset at ``revision``, default ``main``, pinned to its
+    commit.
     What a submission's metadata names is checked against it, never used instead: one made on
     another dataset (``mini``, a build shipped in its own folder) is rejected, saying what it
     was made on. An invalid or hostile submission is listed in ``rejected`` with its problems
@@ -164,7 +190,7 @@ def build_leaderboard(
     """
     from tqdm.auto import tqdm
 
-    reference = leaderboard_reference(dataset or BENCHMARK_DATASET, revision)
+    reference = leaderboard_reference(dataset or default_dataset(root)[0], revision)
     summary = reference_summary(reference)
     folders = find_submissions(root)
     rows, rejected = [], []

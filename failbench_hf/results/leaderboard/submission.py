@@ -47,6 +47,7 @@ from ...eval.prediction_lines import (
 )
 from ...eval.predictions import read_answers
 from ...safe_yaml import YamlLoadError, safe_load_bounded
+from ...usage import UsageError
 from ...version import __version__
 from .reference import (
     HUB_ID,
@@ -115,6 +116,11 @@ _URL_IN_TEXT = re.compile(r"[a-zA-Z][a-zA-Z0-9+.\-]*://\S*")
 
 class SubmissionError(ValueError):
     """A submission that cannot be written or scored; the message says why."""
+
+
+class SubmissionArgumentError(SubmissionError, UsageError):
+    """A model id, revision, type, weights or params given to :func:`make_submission` that is
+    not one: the command line's mistake (``failbench submit --model nope``)."""
 
 
 # --- small parsers -----------------------------------------------------------------------------
@@ -229,14 +235,17 @@ def make_submission(
 
     run = Path(run)
     folder = run if run.is_dir() else run.parent
-    check_model_id(model)
-    if revision is not None and not _REVISION.fullmatch(revision):
-        raise SubmissionError(f"--revision {revision!r}: expected a commit or tag name")
-    if model_type not in MODEL_TYPES:
-        raise SubmissionError(f"--type {model_type!r}: choose one of {', '.join(MODEL_TYPES)}")
-    if weights not in WEIGHTS:
-        raise SubmissionError(f"--weights {weights!r}: choose one of {', '.join(WEIGHTS)}")
-    n_params = parse_params(params)
+    try:  # what the user typed for the metadata: a wrong one is a usage error
+        check_model_id(model)
+        if revision is not None and not _REVISION.fullmatch(revision):
+            raise SubmissionError(f"--revision {revision!r}: expected a commit or tag name")
+        if model_type not in MODEL_TYPES:
+            raise SubmissionError(f"--type {model_type!r}: choose one of {', '.join(MODEL_TYPES)}")
+        if weights not in WEIGHTS:
+            raise SubmissionError(f"--weights {weights!r}: choose one of {', '.join(WEIGHTS)}")
+        n_params = parse_params(params)
+    except SubmissionError as exc:
+        raise SubmissionArgumentError(str(exc)) from None
     context = run_context(folder)
     if context is None:
         raise SubmissionError(f"{folder}: not a run directory (no config.json)")
@@ -421,6 +430,13 @@ def _is_iso_date(value: Any) -> bool:
     except ValueError:
         return False
     return True
+
+
+def claimed_dataset(folder: str | Path) -> str | None:
+    """The ``dataset.id`` the submission in ``folder`` says it was made on, read as
+    :func:`validate_submission` reads its metadata (bounded, never a link); None if unreadable."""
+    path = Path(folder) / METADATA_FILE
+    return metadata_dataset(_check_metadata(path, Problems()))["id"]
 
 
 def metadata_dataset(metadata: Mapping[str, Any]) -> dict[str, Any]:
