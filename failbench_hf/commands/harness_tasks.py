@@ -9,24 +9,28 @@ set to the dataset's folder (absolute), or to the Hub id with ``dataset_kwargs: 
 ``--dataset``, so the run reads exactly that data). Pass the folder to the harness with
 ``--include_path``.
 
-The folder is written beside its target and swapped in whole (a reader never sees half of it);
-an existing folder is replaced only when this command wrote it (its marker file says so).
+The folder is a :class:`~failbench_hf.atomic.StagedFolder` (kind ``harness-tasks``): written
+beside its target and swapped in whole (a reader never sees half of it); an existing folder is
+replaced only when this command wrote it and holds no file it did not write (a file the user
+added is never deleted: the command is refused, naming it).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
-import sys
-import tempfile
 from pathlib import Path
+
+from ..usage import UsageError
 
 HELP = "write the lmms-eval or lm-eval task folder pointed at a local build, mini or a revision"
 
 HARNESSES = {"lmms-eval": "lmms_eval", "lm-eval": "lm_eval"}
 TEMPLATE = "_default_template_yaml"
-MARKER = ".failbench-harness-tasks"
+KIND = "harness-tasks"
+MARKER = f".failbench-{KIND}"
 _SHIPPED_LINE = "dataset_path: metric-ai-lab/failbench\n"
 
 
@@ -50,6 +54,33 @@ class HarnessTasksError(ValueError):
     """An input this command cannot use; the message names it."""
 
 
+class HarnessTasksUsageError(HarnessTasksError, UsageError):
+    """Options that do not go together (``--revision`` for a folder)."""
+
+
+#: What the harness is asked after the folder is written: does it load the tasks (runs offline,
+#: no model), then the README's run of a model on them.
+CHECK = {
+    "lmms-eval": ["lmms-eval", "tasks", "groups", "--include-path"],
+    "lm-eval": ["lm-eval", "validate", "--tasks", "failbench", "--include_path"],
+}
+RUN = {
+    "lmms-eval": ["lmms-eval", "--model", "qwen2_5_vl", "--model_args",
+                  "pretrained=Qwen/Qwen2.5-VL-7B-Instruct,max_num_frames=32", "--tasks",
+                  "failbench", "--batch_size", "1", "--log_samples"],
+    "lm-eval": ["lm-eval", "run", "--model", "hf-multimodal", "--model_args",
+                "pretrained=Qwen/Qwen2.5-VL-7B-Instruct,max_images=96", "--tasks", "failbench",
+                "--batch_size", "8", "--apply_chat_template"],
+}  # fmt: skip
+
+
+def follow_ups(harness: str, out: Path) -> tuple[str, str]:
+    """The two commands printed after writing ``out``: the check, and a run of a model."""
+    results = out.with_name(out.name + "-results")
+    run = [*RUN[harness], "--include_path", str(out), "--output_path", str(results)]
+    return shlex.join([*CHECK[harness], str(out)]), shlex.join(run)
+
+
 def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
     """The template's dataset lines, and what they point at (for the message)."""
     from ..eval.dataset import RunError, resolve_dataset
@@ -61,7 +92,7 @@ def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
     if commit is None:
         folder = Path(location).resolve()
         if revision is not None:
-            raise HarnessTasksError(
+            raise HarnessTasksUsageError(
                 f"--revision {revision}: {folder} is a folder, not a Hub dataset; a folder has"
                 " no revisions"
             )
@@ -85,47 +116,37 @@ def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
 def write_task_folder(harness: str, dataset: str, revision: str | None, out: Path) -> str:
     """Write the task folder of ``harness`` at ``out``, reading ``dataset``; returns what the
     tasks point at."""
-    from ..atomic import swap_folder_and_drop_old
+    from ..atomic import FolderRefused, StagedFolder
     from ..eval.tasks import tasks_dir
 
     source = tasks_dir() / HARNESSES[harness]
     template = (source / TEMPLATE).read_text(encoding="utf-8")
     if template.count(_SHIPPED_LINE) != 1:
         raise HarnessTasksError(f"{source / TEMPLATE}: no single line {_SHIPPED_LINE.strip()!r}")
-    if out.exists() and not (out / MARKER).is_file():
-        if not out.is_dir() or any(out.iterdir()):
-            raise HarnessTasksError(
-                f"--out {out}: exists and was not written by failbench harness-tasks; give a new"
-                " or empty folder"
-            )
-    lines, target = _dataset_lines(dataset, revision)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staged = Path(tempfile.mkdtemp(prefix=f".{out.name}.new-", dir=out.parent))
+    staged = StagedFolder(out, KIND, command="failbench harness-tasks")
     try:
-        for path in sorted(source.iterdir()):
-            if path.is_file() and (path.suffix == ".yaml" or path.name == TEMPLATE):
-                shutil.copyfile(path, staged / path.name)
-        note = f"# Written by `failbench harness-tasks --harness {harness}`: the tasks read {target}.\n"
-        (staged / TEMPLATE).write_text(
-            template.replace(_SHIPPED_LINE, note + lines), encoding="utf-8"
-        )
-        (staged / MARKER).write_text(json.dumps({"harness": harness, "dataset": target}) + "\n")
-        if out.exists() and not (out / MARKER).is_file():
-            out.rmdir()  # empty, checked above
-        swap_folder_and_drop_old(staged, out, f".{out.name}.old-")
-    except BaseException:
-        shutil.rmtree(staged, ignore_errors=True)
-        raise
+        staged.check_target()
+        lines, target = _dataset_lines(dataset, revision)
+        staged.clean_leftovers()
+        with staged:
+            for path in sorted(source.iterdir()):
+                if path.is_file() and (path.suffix == ".yaml" or path.name == TEMPLATE):
+                    shutil.copyfile(path, staged.path / path.name)
+            note = f"# Written by `failbench harness-tasks --harness {harness}`: the tasks read {target}.\n"
+            (staged.path / TEMPLATE).write_text(
+                template.replace(_SHIPPED_LINE, note + lines), encoding="utf-8"
+            )
+            staged.commit(info={"harness": harness, "dataset": target})
+    except FolderRefused as exc:
+        raise HarnessTasksError(str(exc)) from None
     return target
 
 
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    try:
-        target = write_task_folder(args.harness, args.dataset, args.revision, out)
-    except HarnessTasksError as exc:
-        print(f"failbench harness-tasks: {exc}", file=sys.stderr)
-        return 2
-    command = "lmms-eval" if args.harness == "lmms-eval" else "lm-eval run"
-    print(f"wrote {out} (reads {target}); run: {command} ... --include_path {out}")
+    target = write_task_folder(args.harness, args.dataset, args.revision, out)
+    check, run_model = follow_ups(args.harness, out)
+    print(f"wrote {out} (reads {target})")
+    print(f"check it with: {check}")
+    print(f"then run a model on it (the README's command), e.g.: {run_model}")
     return 0

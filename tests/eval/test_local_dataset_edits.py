@@ -64,6 +64,6 @@ def test_score_and_resume_see_the_edit(local_build, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "the run was made on dataset fingerprint" in err and "now has" in err
     # a resume into the run is refused: the data it was made on changed
-    assert main(command) == 2
+    assert main(command) == 1
     err = capsys.readouterr().err
     assert "holds a run with a different configuration" in err and "dataset" in err

@@ -15,7 +15,7 @@ def test_an_unclosed_ipv6_base_url_is_one_line(tiny_dataset, tmp_path, capsys):
          "--model-args", "model=x,base_url=http://[::1"]
     )  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2
+    assert code == 1
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith("failbench eval: openai backend: base_url")
     assert not (tmp_path / "run").exists()
@@ -36,6 +36,6 @@ def test_a_non_utf8_config_is_one_line_in_every_reader(done_run, tmp_path, capsy
     (done_run / "config.json").write_bytes(b"\xff\xfe{\x00")
     args = [str(other) if a == "OTHER" else str(tmp_path / a) if a in ("SUB", "ENS") else a
             for a in command]  # fmt: skip
-    assert main([args[0], str(done_run), *args[1:]]) == 2
+    assert main([args[0], str(done_run), *args[1:]]) == 1
     err = capsys.readouterr().err
     assert "config.json: not a run config" in err and "Traceback" not in err

@@ -86,7 +86,7 @@ def test_score_refuses_a_flipped_prediction_naming_its_line(base, tmp_path, caps
     assert main(["score", str(run)]) == 0
     capsys.readouterr()
     sid = _flip(run)
-    assert main(["score", str(run)]) == 2
+    assert main(["score", str(run)]) == 1
     assert _said(capsys.readouterr().err, run, sid)
     # An ensemble's predictions are votes, not parsed answers: still scored.
     assert main(["ensemble", str(base["run"]), str(base["run"]), "--out", str(tmp_path / "e")]) == 0
@@ -201,7 +201,7 @@ def test_a_deeply_nested_line_is_a_one_line_error(base, tmp_path, command):
         [sys.executable, "-m", "failbench_hf.cli", command, *args],
         capture_output=True, text=True, timeout=600,
     )  # fmt: skip
-    assert proc.returncode in (1, 2) and "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
     said = [ln for ln in proc.stderr.splitlines() if "nested more than" in ln]
     assert len(said) == 1 and f"predictions.jsonl:{n}: nested more than 64 levels" in said[0]
 
@@ -209,6 +209,6 @@ def test_a_deeply_nested_line_is_a_one_line_error(base, tmp_path, command):
 def test_a_deeply_nested_run_config_is_a_one_line_error(base, tmp_path, capsys):
     run = _copy(base, "run", tmp_path)
     (run / "config.json").write_text("[" * 100_000 + "]" * 100_000)
-    assert main(["score", str(run)]) == 2
+    assert main(["score", str(run)]) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "config.json: not a run config (nested too deeply)" in err

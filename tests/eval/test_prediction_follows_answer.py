@@ -57,5 +57,5 @@ def test_a_float_prediction_is_refused_by_resume_and_score_alike(tiny_dataset, d
     rewrite(done_run, records)
     with pytest.raises(PredictionsFormatError, match="got 0.0"):
         run(tiny_dataset, done_run)
-    assert main(["score", str(done_run), "--dataset", str(tiny_dataset)]) == 2
+    assert main(["score", str(done_run), "--dataset", str(tiny_dataset)]) == 1
     assert "got 0.0" in capsys.readouterr().err

@@ -61,7 +61,7 @@ def test_a_second_writer_is_refused_and_sigkill_leaves_no_stale_lock(medium_data
             _cmd(medium_dataset, out, second_log, delay=1.0), env=env, capture_output=True,
             text=True, timeout=180,
         )  # fmt: skip
-        assert second.returncode == 2, second.stderr
+        assert second.returncode == 1, second.stderr
         assert (
             f"being written by another failbench eval or merge (pid {first.pid} " in second.stderr
         )

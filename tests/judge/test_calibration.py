@@ -36,7 +36,7 @@ def test_a_run_of_another_detector_is_refused_naming_both(judge_env, capsys):
     capsys.readouterr()
     code = main(["judge", str(table), "--detector", "random", "--out", str(judge_env / "r2"),
                  "--calibrate-on", str(cal), "--no-progress"])  # fmt: skip
-    assert code == 2 and "another protocol" in capsys.readouterr().err
+    assert code == 1 and "another protocol" in capsys.readouterr().err
 
 
 def test_protocol_differences_that_count_and_those_that_do_not():

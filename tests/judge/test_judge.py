@@ -12,6 +12,7 @@ from killresume import failbench, kill_then_resume
 
 from failbench_hf.cli import main
 from failbench_hf.eval.predictions import read_predictions
+from failbench_hf.eval.runner import RunOptions
 from failbench_hf.judge import JudgeInputError, JudgeOptions, judge
 from failbench_hf.media.reference import VideoRange, read_range
 
@@ -32,11 +33,14 @@ def test_lerobot_dataset_written_by_lerobot(judge_env):
     result = judge(
         JudgeOptions(
             inputs=[str(ds / "policy_a"), str(ds / "policy_b")],
-            detector="always-success",
-            out=out,
+            run=RunOptions(
+                task="failbench",
+                detector="always-success",
+                out=out,
+                progress=False,
+                print_table=False,
+            ),
             label_column="next.success",
-            progress=False,
-            print_table=False,
             bootstrap=200,
         )
     )
@@ -125,7 +129,7 @@ def test_camera_matching_no_view_names_the_episode(judge_env, capsys):
     code = main(["judge", str(table), "--detector", "random", "--out", str(judge_env / "run"),
                  "--camera", "front=fixed", "--no-progress"])  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2
+    assert code == 1
     assert "episode 'ep000'" in err and "['wrist'] match no view" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (judge_env / "run").exists()
@@ -157,7 +161,7 @@ def test_shards_and_merge(judge_env, capsys):
     # The same shard twice is refused.
     code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard0"),
                  "--out", str(judge_env / "m2")])  # fmt: skip
-    assert code == 2 and "both shard 0/2" in capsys.readouterr().err
+    assert code == 1 and "both shard 0/2" in capsys.readouterr().err
 
 
 def _cmd(table: Path, out: Path, log: Path) -> list[str]:
@@ -216,7 +220,7 @@ def test_no_label_is_never_accepted_for_a_failbench_row(judge_env, capsys):
     first = json.loads(lines[0]) | {"label": -1}
     (run / "predictions.jsonl").write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
     capsys.readouterr()
-    assert main(args) == 2
+    assert main(args) == 1
     assert "has label -1; the dataset says" in capsys.readouterr().err
     assert main(["score", str(run)]) != 0
     assert "label" in capsys.readouterr().err

@@ -53,7 +53,7 @@ def test_judge_a_lerobot_eval_folder_end_to_end(judge_env, copy, capsys):
     out = judge_env / "run"
     args = ["judge", str(copy), "--detector", "always-success", "--out", str(out),
             "--no-progress", "--bootstrap", "50"]  # fmt: skip
-    assert main(args) == 2  # no instruction for the task: said in one line, nothing written
+    assert main(args) == 1  # no instruction for the task: said in one line, nothing written
     err = capsys.readouterr().err
     assert "task(s) without an instruction: ['pusht']" in err and "--instruction pusht=" in err
     assert len(err.strip().splitlines()) == 2  # the skip note and the error
