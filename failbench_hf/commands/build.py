@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 
 HELP = "build the FailBench dataset (parquet + card + manifest) from source release trees"
 
@@ -19,8 +20,12 @@ SHORT_POOL_HINT = (
     "failbench build: these pools are too small for the paper's sampling. A small tree (e.g."
     " `failbench fixtures --scale mini`) builds with --whole-pool (every candidate, no registry"
     " count check); `failbench fixtures --scale full` (its default) writes trees for the 2,197-row"
-    " build; for real releases, `failbench sources check --sources-root ROOT` says what is missing"
+    " build; for real releases, what is missing: {check}"
 )
+
+
+def _check_command(root: str) -> str:
+    return shlex.join(["failbench", "sources", "check", "--sources-root", root])
 
 
 def _default_workers() -> int:
@@ -86,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
             shard_rows=args.shard_rows,
         )
     except Exception as exc:
-        hint = shortfall_hint(exc)
+        hint = shortfall_hint(exc, args.sources_root)
         if hint:
             exc.add_note(hint)  # printed under the error by the command line's exit rule
         raise
@@ -99,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def shortfall_hint(exc: BaseException) -> str | None:
+def shortfall_hint(exc: BaseException, root: str) -> str | None:
     """What would help after a shortfall (the builder raises a BuildError from it), or None."""
     from ..builder.sampling import ExclusionShortfall, ShortfallError
 
@@ -107,7 +112,7 @@ def shortfall_hint(exc: BaseException) -> str | None:
     if not isinstance(short, ShortfallError):
         return None
     if not isinstance(short, ExclusionShortfall):
-        return SHORT_POOL_HINT
+        return SHORT_POOL_HINT.format(check=_check_command(root))
     if short.drawn_whole:
         ids = [sid for group in short.drawn_whole.values() for sid in group]
         strata = ", ".join(short.drawn_whole)
@@ -122,5 +127,5 @@ def shortfall_hint(exc: BaseException) -> str | None:
     return (
         f"failbench build: more exclusions in {short.subset!r} than its strata have unselected"
         " candidates to replace them: take some out of the --exclude file, or check the"
-        " release is complete (`failbench sources check --sources-root ROOT`)"
+        f" release is complete: {_check_command(root)}"
     )

@@ -58,12 +58,8 @@ class HarnessTasksUsageError(HarnessTasksError, UsageError):
     """Options that do not go together (``--revision`` for a folder)."""
 
 
-#: What the harness is asked after the folder is written: does it load the tasks (runs offline,
-#: no model), then the README's run of a model on them.
-CHECK = {
-    "lmms-eval": ["lmms-eval", "tasks", "groups", "--include-path"],
-    "lm-eval": ["lm-eval", "validate", "--tasks", "failbench", "--include_path"],
-}
+#: The README's run of the harness on the tasks (a 7B Qwen2.5-VL, as the README names it), printed
+#: after the folder is written with the folder's paths in it: a command that runs as printed.
 RUN = {
     "lmms-eval": ["lmms-eval", "--model", "qwen2_5_vl", "--model_args",
                   "pretrained=Qwen/Qwen2.5-VL-7B-Instruct,max_num_frames=32", "--tasks",
@@ -74,11 +70,10 @@ RUN = {
 }  # fmt: skip
 
 
-def follow_ups(harness: str, out: Path) -> tuple[str, str]:
-    """The two commands printed after writing ``out``: the check, and a run of a model."""
+def run_command(harness: str, out: Path) -> str:
+    """The README's run of ``harness`` on the folder ``out``, results beside it."""
     results = out.with_name(out.name + "-results")
-    run = [*RUN[harness], "--include_path", str(out), "--output_path", str(results)]
-    return shlex.join([*CHECK[harness], str(out)]), shlex.join(run)
+    return shlex.join([*RUN[harness], "--include_path", str(out), "--output_path", str(results)])
 
 
 def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
@@ -145,8 +140,5 @@ def write_task_folder(harness: str, dataset: str, revision: str | None, out: Pat
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     target = write_task_folder(args.harness, args.dataset, args.revision, out)
-    check, run_model = follow_ups(args.harness, out)
-    print(f"wrote {out} (reads {target})")
-    print(f"check it with: {check}")
-    print(f"then run a model on it (the README's command), e.g.: {run_model}")
+    print(f"wrote {out} (reads {target}); run: {run_command(args.harness, out)}")
     return 0

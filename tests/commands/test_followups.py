@@ -1,7 +1,26 @@
 """Every follow-up command a command prints runs as printed, on the state it was printed for.
 
 Each test makes the state a user would have (a run on a local build, a submission of it), runs
-the first command through ``cli.main``, takes the command it printed and runs that, word for word.
+the first command through ``cli.main``, takes the command it printed and runs that, word for word
+(in the folder it was printed in, with the shell's glob where it has one).
+
+The follow-ups and where each is run:
+
+- ``submit``'s "check it with: failbench validate ..." -- here.
+- ``fixtures``' "build them: failbench build ..." -- here (and tests/builder/test_fixtures_then_build).
+- ``build``'s shortfall hint, "what is missing: failbench sources check ..." -- here; its
+  exclusion hint's ``--whole-pool`` build -- tests/builder/test_exclusion_hint.py.
+- ``demo``'s "try: failbench report RUNS/* --out report.html" -- here.
+- ``eval`` under RANK/WORLD_SIZE: "merge the shards afterwards with: failbench merge ..." -- here.
+- ``eval`` interrupted: "Resume with: failbench eval ..." -- tests/eval/test_run_processes.py.
+- ``leaderboard`` offline without --dataset: "run: failbench leaderboard ... --dataset mini"
+  -- tests/results/test_leaderboard.py.
+- ``browse`` over a judged and a FailBench run: "browse it on its own with: failbench browse ..."
+  -- tests/judge/test_report_browse.py.
+- ``harness-tasks``' "run: lmms-eval ..." / "run: lm-eval run ...": the README's command on the
+  written folder. It cannot run offline as printed (it downloads Qwen2.5-VL-7B from the Hub): here
+  it is checked to be the README's command with the folder's paths; tests/harness/test_lmms_eval.py
+  runs the same lmms-eval command with a tiny checkpoint in place of the 7B.
 """
 
 from __future__ import annotations
@@ -89,3 +108,91 @@ def test_no_progress_shows_no_bar_not_even_the_libraries(tmp_path, capfd):
     import datasets
 
     assert datasets.is_progress_bar_enabled()  # the caller's setting is restored
+
+
+def _printed_line(text: str, lead: str) -> list[str]:
+    """The words of the command after ``lead``, to the end of its line."""
+    m = re.search(re.escape(lead) + r"\s*(\S[^\n]*)", text)
+    assert m, f"no {lead!r} in {text!r}"
+    return shlex.split(m.group(1))
+
+
+def _run_as_printed(words: list[str], cwd: Path, monkeypatch) -> int:
+    """``failbench ...`` run word for word in ``cwd``, its globs expanded as a shell would."""
+    import glob
+
+    monkeypatch.chdir(cwd)
+    assert words[0] == "failbench", words
+    expanded = [x for w in words[1:] for x in (sorted(glob.glob(w)) if "*" in w else [w])]
+    return main(expanded)
+
+
+def test_fixtures_prints_the_build_that_builds_them(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["fixtures", "--out", "src", "--scale", "mini", "--subsets", "robofac",
+                 "--no-progress"]) == 0  # fmt: skip
+    words = _printed_line(capsys.readouterr().out, "build them:")
+    assert _run_as_printed(words, tmp_path, monkeypatch) == 0, capsys.readouterr().err
+    assert (tmp_path / "DIR" / "manifest.jsonl").is_file()  # --out DIR, as printed
+
+
+def test_a_shortfall_names_the_sources_check_of_this_root(tmp_path, capsys, monkeypatch):
+    root = tmp_path / "src"
+    assert main(["fixtures", "--out", str(root), "--scale", "mini", "--subsets", "robofac",
+                 "--no-progress"]) == 0  # fmt: skip
+    capsys.readouterr()
+    argv = ["build", "--sources-root", str(root), "--out", str(tmp_path / "ds"), "--subsets",
+            "robofac", "--no-progress"]  # fmt: skip
+    assert main(argv) == 1
+    words = _printed_line(capsys.readouterr().err, "what is missing:")
+    assert words[words.index("--sources-root") + 1] == str(root)
+    # It runs and reports on the tree (exit 1: the mini tree cannot give the paper's counts).
+    assert _run_as_printed(words, tmp_path, monkeypatch) == 1
+    captured = capsys.readouterr()
+    assert "robofac" in captured.out and "Traceback" not in captured.err
+
+
+def test_demo_prints_a_report_over_its_runs(tmp_path, capsys, monkeypatch):
+    assert main(["demo", "--out", str(tmp_path / "runs"), "--no-progress"]) == 0
+    words = _printed_line(capsys.readouterr().out, "(try:")
+    words[-1] = words[-1].rstrip(")")
+    assert _run_as_printed(words, tmp_path, monkeypatch) == 0, capsys.readouterr().err
+    assert (tmp_path / "report.html").is_file()
+
+
+def test_ranks_print_the_merge_of_their_shards(local_run, tmp_path, capsys, monkeypatch):
+    _, build, _ = local_run
+    out = tmp_path / "run"
+    argv = ["eval", "--task", "failbench_mini", "--detector", "random", "--dataset", str(build),
+            "--out", str(out), "--no-progress"]  # fmt: skip
+    for rank in ("0", "1"):
+        monkeypatch.setenv("RANK", rank)
+        monkeypatch.setenv("WORLD_SIZE", "2")
+        assert main(argv) == 0
+    monkeypatch.delenv("RANK")
+    monkeypatch.delenv("WORLD_SIZE")
+    words = _printed_line(capsys.readouterr().err, "merge the shards afterwards with:")
+    assert _run_as_printed(words, tmp_path, monkeypatch) == 0, capsys.readouterr().err
+    assert (tmp_path / "MERGED" / "predictions.jsonl").is_file()
+
+
+@pytest.mark.parametrize("harness", ["lmms-eval", "lm-eval"])
+def test_harness_tasks_prints_the_readmes_run_on_the_folder(harness, tmp_path, capsys):
+    out = tmp_path / "tasks"
+    assert main(["harness-tasks", "--harness", harness, "--dataset", "mini", "--out",
+                 str(out)]) == 0  # fmt: skip
+    words = _printed_line(capsys.readouterr().out, "run:")
+    assert "..." not in words
+    assert words[words.index("--include_path") + 1] == str(out)
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    start = "lmms-eval --model" if harness == "lmms-eval" else "lm-eval run --model"
+    block = readme[readme.index(start) :].split("\n\n", 1)[0].split("\n```", 1)[0]
+    documented = shlex.split(block.replace("\\\n", " "))
+    # The README's command, with the written folder for tasks/<harness> and results beside it.
+    i = documented.index("--include_path")
+    del documented[i : i + 2]
+    j = documented.index("--output_path")
+    del documented[j : j + 2]
+    k = words.index("--include_path")
+    assert sorted(words[:k]) == sorted(documented)
+    assert words[k:] == ["--include_path", str(out), "--output_path", f"{out}-results"]

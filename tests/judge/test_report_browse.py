@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
@@ -54,6 +55,17 @@ def test_browse_over_mixed_runs_leaves_the_judged_one_out_and_says_so(runs, judg
     index = (site / "index.html").read_text()
     assert "is a judged run" in index and "failbench browse" in index
     assert "<video" not in index
+    # The command it names browses the judged run on its own, as printed.
+    import html
+    import shlex
+
+    said = html.unescape(index).split("browse it on its own with: ", 1)[1]
+    words = shlex.split(said.split("<", 1)[0])
+    assert words[:3] == ["failbench", "browse", str(runs / "judged")], words
+    capsys.readouterr()
+    assert main([*words[1:], "--no-progress"]) == 0, capsys.readouterr().err
+    out = Path(words[words.index("--out") + 1])
+    assert f"wrote {out / 'index.html'}: 6 samples" in capsys.readouterr().out  # its 6 episodes
 
 
 def test_browser_plays_each_episode_and_filters_by_policy_and_task(runs, judge_env, capsys):

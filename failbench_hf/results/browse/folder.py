@@ -41,6 +41,7 @@ the ``--filter`` selection are :mod:`.runs`, the thumbnails :mod:`.thumbs`, the 
 
 from __future__ import annotations
 
+import shlex
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -83,6 +84,12 @@ class BrowseResult:
     runs: list[BrowseRun]
 
 
+def _browse_alone(run: BrowseRun) -> str:
+    """The command that browses ``run`` by itself, into a new folder beside it."""
+    folder = run.predictions.parent
+    return shlex.join(["failbench", "browse", str(folder), "--out", f"{folder}-browser"])
+
+
 def _one_kind(runs: Sequence[BrowseRun]) -> tuple[list[BrowseRun], list[str]]:
     """The runs one browser shows: FailBench runs and judged runs are on different datasets
     (``failbench browse runs/*`` over both), so beside any FailBench run the judged ones are
@@ -94,7 +101,7 @@ def _one_kind(runs: Sequence[BrowseRun]) -> tuple[list[BrowseRun], list[str]]:
         return list(runs), []
     notes = [
         f"run {r.index + 1} ({r.label}) is a judged run (your own episodes, not FailBench"
-        f" samples): left out here; browse it on its own with failbench browse {r.predictions.parent}"
+        f" samples): left out here; browse it on its own with: {_browse_alone(r)}"
         for r in judged
     ]
     kept = [r for r in runs if not is_judged_run(r.config)]

@@ -246,6 +246,8 @@ def make_submission(
         n_params = parse_params(params)
     except SubmissionError as exc:
         raise SubmissionArgumentError(str(exc)) from None
+    if not run.exists():
+        raise SubmissionError(f"{run}: no such run folder or predictions file")
     context = run_context(folder)
     if context is None:
         raise SubmissionError(f"{folder}: not a run directory (no config.json)")
