@@ -23,7 +23,8 @@ from .usage import UsageError
 EXIT_STATUS = """exit status:
   0    done
   1    failure: an input that cannot be used, a run with failed samples, problems found
-  2    usage: the command line itself (an unknown option, choice or name; a missing argument)
+  2    usage: the command line itself (an unknown option, choice or name; a missing argument;
+       options that contradict each other)
   130  interrupted (a run resumes where it stopped)"""
 
 # The order in which ``failbench --help`` lists the commands.

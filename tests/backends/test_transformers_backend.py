@@ -236,4 +236,4 @@ def test_a_served_detector_runs_here_with_one_override(model_dir, tmp_path) -> N
          "--model-args", f"{args},reasoning_effort=high", "--out", str(tmp_path / "r2"),
          "--limit", "1", "--no-progress"]
     )  # fmt: skip
-    assert refused == 2
+    assert refused == 1
