@@ -13,7 +13,6 @@ for the detector's error measured on those FailBench subsets of RUN (Rogan-Glade
 from __future__ import annotations
 
 import argparse
-import sys
 
 from ._runner import add_run_arguments, report_run, run_guarded, run_options
 
@@ -106,25 +105,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..judge import CalibrationError, JudgeInputError, JudgeOptions, judge
+    from ..judge import JudgeOptions, judge
     from ..judge.merge import merge_judged
+    from ..usage import UsageError
 
     subsets = [s for s in (args.subsets or "").split(",") if s.strip()] or None
-    errors = (JudgeInputError, CalibrationError)
     if args.merge:
         code, text = run_guarded(
             "judge",
             lambda: merge_judged(args.inputs, args.out, args.calibrate_on, subsets, args.bootstrap),
             lambda _s: "",
-            errors,
             items="episodes",
         )
         if code is None:
             print(text)
         return code or 0
     if not args.detector:
-        print("failbench judge: --detector is required (except with --merge)", file=sys.stderr)
-        return 2
+        raise UsageError("--detector is required (except with --merge)")
     code, result = run_guarded(
         "judge",
         lambda: judge(
@@ -145,7 +142,6 @@ def run(args: argparse.Namespace) -> int:
             )
         ),
         lambda _s: "Rerun the same command to continue.",
-        errors,
         items="episodes",
     )
     return code if code is not None else report_run("judge", result.run, "episodes", "judged")

@@ -37,6 +37,7 @@ from .correction import (
     DEFAULT_BOOTSTRAP,
     Calibration,
     CalibrationError,
+    CalibrationUsageError,
     calibration_from_runs,
     judged_protocol,
 )
@@ -202,7 +203,9 @@ def judge(opts: JudgeOptions) -> JudgeResult:
             opts.calibrate_on, opts.subsets, judged_protocol(task, run.detector, run.model_args)
         )
     elif opts.subsets:
-        raise CalibrationError("--subsets names the calibration subsets: give --calibrate-on RUN")
+        raise CalibrationUsageError(
+            "--subsets names the calibration subsets: give --calibrate-on RUN"
+        )
     cameras = parse_camera_map(opts.cameras)
     from .instructions import parse_instructions
 

@@ -49,6 +49,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..usage import UsageError
+
 if TYPE_CHECKING:
     from ..eval.runconfig import RunConfig
 
@@ -97,6 +99,11 @@ _PROTOCOL_TASK_KEYS = (
 
 class CalibrationError(ValueError):
     """A calibration run or subset list that cannot give sensitivity and specificity."""
+
+
+class CalibrationUsageError(CalibrationError, UsageError):
+    """Calibration options that contradict each other (``--subsets`` without
+    ``--calibrate-on``): a usage error."""
 
 
 @dataclass(frozen=True)

@@ -36,7 +36,7 @@ def test_eval_reports_a_malformed_yaml_by_file_and_key(tiny_dataset, tmp_path, c
         ["eval", "--task", "failbench", "--detector", str(det), "--dataset", str(tiny_dataset),
          "--out", str(tmp_path / "run"), "--no-progress"]
     )  # fmt: skip
-    assert code == 2
+    assert code == 1
     err = capsys.readouterr().err
     assert f"{det}: key 'backend_option': unknown key" in err
 
@@ -77,5 +77,5 @@ def test_eval_names_the_line_of_a_damaged_predictions_file(tiny_dataset, tmp_pat
     lines = preds.read_text().splitlines(keepends=True)
     preds.write_text(lines[0] + "{not json\n" + "".join(lines[2:]))
     capsys.readouterr()
-    assert main(args) == 2
+    assert main(args) == 1
     assert f"{preds}:2: not valid JSON" in capsys.readouterr().err

@@ -229,7 +229,7 @@ def test_a_full_disk_stops_cleanly_keeping_what_finished(
     monkeypatch.setattr(predictions.os, "fsync", fsync)
     args = ["eval", "--task", "failbench", "--detector", "always-failure",
             "--dataset", str(tiny_dataset), "--out", str(out), "--no-progress"]  # fmt: skip
-    assert main(args) == 2
+    assert main(args) == 1
     err = capsys.readouterr().err
     # Whole, durable records only: the lines the failed fsync did not cover were taken back,
     # and the count said is the file's.
@@ -276,7 +276,7 @@ def test_score_and_report_name_a_tampered_shard(tiny_dataset, tmp_path, capsys):
         ["score", str(out)],
         ["report", str(out), "--out", str(tmp_path / "r.html")],
     ):
-        assert main(argv) == 2, argv
+        assert main(argv) == 1, argv
         err = capsys.readouterr().err
         assert "shard [5, 2] is not [i, n] with 0 <= i < n" in err, (argv, err)
         assert "Traceback" not in err

@@ -78,18 +78,19 @@ def test_bad_inputs_are_one_line_errors(mini_dataset, tmp_path, capsys):
     foreign = tmp_path / "mine"
     foreign.mkdir()
     (foreign / "notes.txt").write_text("keep me")
-    cases = [
-        (["--dataset", str(mini_dataset), "--out", str(foreign)], "harness-tasks wrote (no"),
-        (["--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o")], "no such folder"),
-        (["--dataset", str(foreign), "--out", str(tmp_path / "o")], "holds no README.md"),
+    cases = [  # a folder refused, a missing and a damaged input: 1; options at odds: 2
+        (["--dataset", str(mini_dataset), "--out", str(foreign)], "harness-tasks wrote (no", 1),
+        (["--dataset", str(tmp_path / "nope"), "--out", str(tmp_path / "o")], "no such folder", 1),
+        (["--dataset", str(foreign), "--out", str(tmp_path / "o")], "holds no README.md", 1),
         (
             ["--dataset", str(mini_dataset), "--revision", "v1", "--out", str(tmp_path / "o")],
             "a folder has no revisions",
+            2,
         ),
     ]
-    for extra, message in cases:
+    for extra, message, status in cases:
         capsys.readouterr()
-        assert main(["harness-tasks", "--harness", "lm-eval", *extra]) == 2
+        assert main(["harness-tasks", "--harness", "lm-eval", *extra]) == status
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err and err.count("\n") == 1, err
     assert (foreign / "notes.txt").read_text() == "keep me"
@@ -106,7 +107,7 @@ def test_a_file_the_user_added_is_kept_and_out_dot_is_a_one_line_error(
     assert main([*args, "--out", str(out)]) == 0
     (out / "my_task.yaml").write_text("task: mine\n")
     capsys.readouterr()
-    assert main([*args, "--out", str(out)]) == 2
+    assert main([*args, "--out", str(out)]) == 1
     err = capsys.readouterr().err
     assert "did not write (my_task.yaml)" in err and err.count("\n") == 1, err
     assert (out / "my_task.yaml").read_text() == "task: mine\n"
@@ -115,7 +116,7 @@ def test_a_file_the_user_added_is_kept_and_out_dot_is_a_one_line_error(
     assert main([*args, "--out", str(out)]) == 0  # its own files only: replaced
     monkeypatch.chdir(out)
     capsys.readouterr()
-    assert main([*args, "--out", "."]) == 2
+    assert main([*args, "--out", "."]) == 1
     err = capsys.readouterr().err
     assert "is the current directory" in err and err.count("\n") == 1, err
     assert "Errno" not in err and (out / "_default_template_yaml").is_file()

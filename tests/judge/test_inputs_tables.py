@@ -177,6 +177,6 @@ def test_the_cli_names_a_bad_table_in_one_line(tmp_path, capsys, monkeypatch):
     code = main(["judge", str(tmp_path / "t.csv"), "--detector", "random", "--out",
                  str(tmp_path / "run"), "--no-progress"])  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2 and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert "t.csv row 1 (episode '0')" in err and "points outside" in err
     assert not (tmp_path / "run").exists()

@@ -129,7 +129,7 @@ def test_camera_matching_no_view_names_the_episode(judge_env, capsys):
     code = main(["judge", str(table), "--detector", "random", "--out", str(judge_env / "run"),
                  "--camera", "front=fixed", "--no-progress"])  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2
+    assert code == 1
     assert "episode 'ep000'" in err and "['wrist'] match no view" in err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
     assert not (judge_env / "run").exists()
@@ -161,7 +161,7 @@ def test_shards_and_merge(judge_env, capsys):
     # The same shard twice is refused.
     code = main(["judge", "--merge", str(judge_env / "shard0"), str(judge_env / "shard0"),
                  "--out", str(judge_env / "m2")])  # fmt: skip
-    assert code == 2 and "both shard 0/2" in capsys.readouterr().err
+    assert code == 1 and "both shard 0/2" in capsys.readouterr().err
 
 
 def _cmd(table: Path, out: Path, log: Path) -> list[str]:
@@ -220,7 +220,7 @@ def test_no_label_is_never_accepted_for_a_failbench_row(judge_env, capsys):
     first = json.loads(lines[0]) | {"label": -1}
     (run / "predictions.jsonl").write_text("\n".join([json.dumps(first), *lines[1:]]) + "\n")
     capsys.readouterr()
-    assert main(args) == 2
+    assert main(args) == 1
     assert "has label -1; the dataset says" in capsys.readouterr().err
     assert main(["score", str(run)]) != 0
     assert "label" in capsys.readouterr().err

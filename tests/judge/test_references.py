@@ -117,7 +117,7 @@ def test_eval_refuses_a_dataset_whose_rows_reference_files(judge_env, capsys):
     result = judge(_opts([table], judge_env / "run"))
     code = main(["eval", "--task", "failbench", "--detector", "random", "--no-progress",
                  "--dataset", str(result.dataset), "--out", str(judge_env / "eval")])  # fmt: skip
-    assert code == 2
+    assert code == 1
     assert "reference video files instead of holding their bytes" in capsys.readouterr().err
     assert not (judge_env / "eval").exists()
 

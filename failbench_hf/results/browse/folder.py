@@ -41,6 +41,7 @@ the ``--filter`` selection are :mod:`.runs`, the thumbnails :mod:`.thumbs`, the 
 
 from __future__ import annotations
 
+import shlex
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -53,6 +54,7 @@ from .pages import count_samples, index_foot, index_head, index_row, page_open, 
 from .runs import (
     BrowseError,
     BrowseRun,
+    BrowseUsageError,
     Details,
     Filter,
     dataset_spec,
@@ -82,6 +84,12 @@ class BrowseResult:
     runs: list[BrowseRun]
 
 
+def _browse_alone(run: BrowseRun) -> str:
+    """The command that browses ``run`` by itself, into a new folder beside it."""
+    folder = run.predictions.parent
+    return shlex.join(["failbench", "browse", str(folder), "--out", f"{folder}-browser"])
+
+
 def _one_kind(runs: Sequence[BrowseRun]) -> tuple[list[BrowseRun], list[str]]:
     """The runs one browser shows: FailBench runs and judged runs are on different datasets
     (``failbench browse runs/*`` over both), so beside any FailBench run the judged ones are
@@ -93,7 +101,7 @@ def _one_kind(runs: Sequence[BrowseRun]) -> tuple[list[BrowseRun], list[str]]:
         return list(runs), []
     notes = [
         f"run {r.index + 1} ({r.label}) is a judged run (your own episodes, not FailBench"
-        f" samples): left out here; browse it on its own with failbench browse {r.predictions.parent}"
+        f" samples): left out here; browse it on its own with: {_browse_alone(r)}"
         for r in judged
     ]
     kept = [r for r in runs if not is_judged_run(r.config)]
@@ -122,9 +130,9 @@ def build_browser(
     from ...judge.task import episode_of, is_judged_run, judged_task
 
     if frames < 1:
-        raise BrowseError(f"--frames must be at least 1, got {frames}")
+        raise BrowseUsageError(f"--frames must be at least 1, got {frames}")
     if thumb_side < 16:
-        raise BrowseError(f"--thumb-size must be at least 16 pixels, got {thumb_side}")
+        raise BrowseUsageError(f"--thumb-size must be at least 16 pixels, got {thumb_side}")
     out = Path(out)
     staged = _staged(out)
     try:
