@@ -15,13 +15,15 @@ counted from the container instead of a full decode:
 * the clip's frames are the video packets whose presentation timestamp ``t`` lies in
   ``[start_s, end_s]`` (within 1 µs, :func:`failbench_hf.media.codec.clip_bounds`: the frames
   :func:`failbench_hf.media.codec.cut_clip` keeps), in presentation order; a whole-file reference is
-  every packet. Counted by demuxing the range (:func:`index_range`), which runs no decoder;
+  every packet. Counted without a decoder (:func:`index_range`): from the container's packet
+  table and the packets' bytes at its offsets where that table stands for the demuxer (MP4
+  without B-frames, as lerobot's AV1 is), else by demuxing the range;
 * the sampled frames are :func:`failbench_hf.media.codec.frame_indices` over that count, and each is
   decoded by seeking to the keyframe before it (or decoding on when no keyframe lies between),
   so it equals a plain decode of the file at that timestamp; a frame that does not come out of
   the decoder at its timestamp is a :class:`MediaError`.
 
-What the run reads is fingerprinted: :func:`index_range` hashes the packets it demuxes (from the
+What the run reads is fingerprinted: :func:`index_range` hashes the packets it reads (from the
 keyframe before the range to its end: their timestamps, flags and bytes) with the stream's
 codec, size and extradata. The judge stores that digest in the episode's row, so the dataset's
 content fingerprint changes when a referenced video's frames do (a same-size edit included),
@@ -150,57 +152,140 @@ def resolve_reference(
 
 
 def _index(container, stream, ref: VideoRange, label: str) -> RangeIndex:
-    """Demux ``ref``'s range from the keyframe before it to its end (no decoder runs)."""
+    """Read ``ref``'s packets from the keyframe before its range to its end (no decoder runs):
+    from the container's packet table and the file's bytes where the table stands for the
+    demuxer (:func:`_table_packets`), else by demuxing. Both read the same packets in the same
+    order, so both give the same digest."""
     tb = float(stream.time_base or 0)
     if not tb:
         raise MediaError(f"{label}: the video stream states no time base")
     ctx = stream.codec_context
     width, height = int(ctx.width or 0), int(ctx.height or 0)
-    h = hashlib.sha256()
     head = [DIGEST_SCHEME, str(ctx.name), width, height, str(stream.time_base)]
-    h.update(json.dumps(head).encode("utf-8"))
-    h.update(bytes(ctx.extradata or b""))
     lo, hi = (
         (-math.inf, math.inf) if ref.start_s is None else codec.clip_bounds(ref.start_s, ref.end_s)
     )
-    pts: list[int] = []
-    keys: list[int] = []
+    found = None
     try:
-        if ref.start_s:
-            container.seek(int(math.floor(ref.start_s / tb)), stream=stream, backward=True)
-        for packet in container.demux(stream):
-            if packet.size == 0:  # the demuxer's end-of-stream marker
-                continue
-            if packet.pts is None:
-                raise MediaError(
-                    f"{label}: a video packet has no timestamp, so its frames cannot be found"
-                    " by seeking"
+        if _table_may_apply(stream):
+            try:
+                found = _read_packets(
+                    head, ctx, _table_packets(container, stream, ref, tb, label), lo, hi, tb
                 )
-            dts = packet.pts if packet.dts is None else packet.dts
-            # Decode timestamps only grow and no frame shows before it is decoded: past the
-            # range's end in decode order, no later packet can fall inside it.
-            if dts * tb > hi:
-                break
-            h.update(_PACKET_HEAD.pack(packet.pts, dts, packet.is_keyframe))
-            h.update(packet)  # the packet's bytes, through the buffer protocol (no copy)
-            if packet.is_keyframe:
-                keys.append(packet.pts)
-            if lo <= packet.pts * tb <= hi:
-                pts.append(packet.pts)
+            except _NotTheDemuxer:
+                pass
+        if found is None:
+            # Afresh: the table's check may have taken packets from ``container``.
+            again, again_stream = _open(ref, label)
+            with again:
+                packets = _demuxed_packets(again, again_stream, ref, tb, label)
+                found = _read_packets(head, again_stream.codec_context, packets, lo, hi, tb)
     except (av.error.FFmpegError, EOFError) as exc:
         raise MediaError(f"{label}: demuxing failed ({exc})") from exc
-    found = np.array(sorted(pts), dtype=np.int64)
-    if len(np.unique(found)) != len(found):
+    except OSError as exc:
+        raise MediaError(f"{label}: reading {ref.path} failed ({exc})") from exc
+    digest, pts, keys = found
+    ordered = np.array(sorted(pts), dtype=np.int64)
+    if len(np.unique(ordered)) != len(ordered):
         raise MediaError(f"{label}: two frames share a timestamp; the clip cannot be sampled")
     return RangeIndex(
-        pts=found,
+        pts=ordered,
         keyframes=np.array(sorted(keys), dtype=np.int64),
         time_base=tb,
         fps=float(stream.average_rate or stream.guessed_rate or 0),
         width=width,
         height=height,
-        digest=f"sha256:{h.hexdigest()[:32]}",
+        digest=digest,
     )
+
+
+def _read_packets(head: list, ctx, packets, lo: float, hi: float, tb: float):
+    """The digest of ``packets`` (``(pts, dts, keyframe, bytes)`` in decode order, from the
+    keyframe before the range) up to the range's end, the presentation timestamps inside the
+    range and the keyframes met."""
+    h = hashlib.sha256()
+    h.update(json.dumps(head).encode("utf-8"))
+    h.update(bytes(ctx.extradata or b""))
+    pts: list[int] = []
+    keys: list[int] = []
+    for packet_pts, dts, is_key, data in packets:
+        # Decode timestamps only grow and no frame shows before it is decoded: past the
+        # range's end in decode order, no later packet can fall inside it.
+        if dts * tb > hi:
+            break
+        h.update(_PACKET_HEAD.pack(packet_pts, dts, is_key))
+        h.update(data)  # the packet's bytes, through the buffer protocol (no copy)
+        if is_key:
+            keys.append(packet_pts)
+        if lo <= packet_pts * tb <= hi:
+            pts.append(packet_pts)
+    return f"sha256:{h.hexdigest()[:32]}", pts, keys
+
+
+def _demuxed_packets(container, stream, ref: VideoRange, tb: float, label: str):
+    """``(pts, dts, keyframe, bytes)`` of each video packet from the keyframe before the
+    range's start, in decode order, demuxed."""
+    if ref.start_s:
+        container.seek(int(math.floor(ref.start_s / tb)), stream=stream, backward=True)
+    for packet in container.demux(stream):
+        if packet.size == 0:  # the demuxer's end-of-stream marker
+            continue
+        if packet.pts is None:
+            raise MediaError(
+                f"{label}: a video packet has no timestamp, so its frames cannot be found"
+                " by seeking"
+            )
+        dts = packet.pts if packet.dts is None else packet.dts
+        yield packet.pts, dts, packet.is_keyframe, packet
+
+
+class _NotTheDemuxer(Exception):
+    """The packet table does not stand for what demuxing gives: demux instead."""
+
+
+def _table_may_apply(stream) -> bool:
+    """Whether the container's packet table (MP4's sample table, as libavformat read it when
+    the file was opened) may list every packet as the demuxer gives it: it counts all the
+    container's frames, and the codec shows frames in decode order (no B-frames), so a
+    packet's presentation time is its decode time, the one time the table holds."""
+    n = stream.frames
+    return n > 0 and len(stream.index_entries) == n and not stream.codec_context.has_b_frames
+
+
+def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):
+    """What :func:`_demuxed_packets` gives, from the packet table and the file's bytes at
+    each entry's offset. Demuxing makes a Python object of each packet; this reads the table
+    and the bytes, a small part of that cost (issue 24's long episodes).
+
+    The start is the demuxer's seek (the last keyframe at or before the range's start); the
+    first packets the demuxer gives there must be the table's entries, and every entry read
+    must be a plain packet (not one an edit list discards) in growing decode order, else
+    :class:`_NotTheDemuxer` (the caller then demuxes the range afresh)."""
+    entries = stream.index_entries
+    first = 0
+    if ref.start_s:
+        target = int(math.floor(ref.start_s / tb))
+        container.seek(target, stream=stream, backward=True)
+        first = max(0, entries.search_timestamp(target, backward=True))
+    for i, packet in zip(range(first, first + 2), container.demux(stream), strict=False):
+        e = entries[i]
+        seen = (packet.pts, packet.dts, packet.pos, packet.size, packet.is_keyframe)
+        if seen != (e.timestamp, e.timestamp, e.pos, e.size, e.is_keyframe):
+            raise _NotTheDemuxer
+    last = None
+    with open(ref.path, "rb", buffering=1 << 20) as fh:
+        for start in range(first, len(entries), 256):
+            for e in entries[start : start + 256]:
+                dts, pos, size = e.timestamp, e.pos, e.size
+                if e.is_discard or pos < 0 or size <= 0 or (last is not None and dts <= last):
+                    raise _NotTheDemuxer
+                last = dts
+                if fh.tell() != pos:
+                    fh.seek(pos)
+                data = fh.read(size)
+                if len(data) != size:
+                    raise MediaError(f"{label}: {ref.path} ends inside a video packet")
+                yield dts, dts, e.is_keyframe, data
 
 
 # The ranges this process has demuxed, by file state: the judge indexes every episode to write

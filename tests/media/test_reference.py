@@ -76,6 +76,31 @@ def test_whole_file_equals_a_plain_decode(shared):
     assert np.array_equal(sv.frames, media.sample_video(path, 32).frames)
 
 
+def test_the_packet_table_reads_what_demuxing_reads(shared, monkeypatch):
+    """Where the container's packet table stands for the demuxer (AV1: no B-frames), the range
+    is read from it and the file's bytes; H.264 with B-frames is demuxed. Either way the index,
+    digest included, is the one demuxing gives."""
+    from failbench_hf.media import reference
+
+    _, path, _ = shared
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        assert reference._table_may_apply(stream) == (stream.codec_context.name != "h264")
+    refs = [VideoRange(path)] + [
+        VideoRange(path, e * FRAMES / FPS, (e + 1) * FRAMES / FPS - 0.5 / FPS)
+        for e in range(EPISODES)
+    ]
+    monkeypatch.setattr(reference, "_INDEXES", {})  # this process's memo: read afresh
+    fast = [index_range(r) for r in refs]
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    monkeypatch.setattr(reference, "_table_may_apply", lambda stream: False)
+    demuxed = [index_range(r) for r in refs]
+    for a, b in zip(fast, demuxed, strict=True):
+        assert a.digest == b.digest
+        assert np.array_equal(a.pts, b.pts) and np.array_equal(a.keyframes, b.keyframes)
+        assert (a.fps, a.width, a.height, a.time_base) == (b.fps, b.width, b.height, b.time_base)
+
+
 def test_max_side_and_indices_without_decoding(shared):
     _, path, _ = shared
     ref = VideoRange(path, FRAMES / FPS, 2 * FRAMES / FPS - 0.5 / FPS)
