@@ -1,12 +1,15 @@
 """Benchmark: ``failbench judge`` against reading the frames it shows (issue 24, "frames read
 where they lie").
 
-The input is a LeRobot v3 dataset of the issue's shape, written with PyAV by the tests' writer
-(``tests/judge/v3_shared.py``): 12 episodes x 300 frames, 320x240, 30 fps, AV1 with lerobot's
-GOP of 2, the episodes packed back to back in one shared file. Each round runs, each as its own
-process and in a rotated order (the machine is shared; the load average is printed):
+The inputs are LeRobot v3 datasets written with PyAV by the tests' writer
+(``tests/judge/v3_shared.py``), 320x240, 30 fps, AV1 with lerobot's GOP of 2, the episodes
+packed back to back in one shared file, in two shapes: **short**, the issue's 12 episodes x 300
+frames (384 frames read), and **long**, 4 episodes x 1,800 frames (60 s each, 128 frames read:
+what the judge costs beyond the frames grows with the video, not with the frames). Each round
+runs, for each shape, each as its own process and in a rotated order (the machine is shared;
+the load average is printed):
 
-* **floor**: plain PyAV, seeking to and decoding the 384 frames the protocol samples (32 evenly
+* **floor**: plain PyAV, seeking to and decoding the frames the protocol samples (32 evenly
   spaced per episode, ``linspace(0, n - 1, 32)`` rounded, at the episode's own timestamps) and
   converting them to RGB; written here without the package;
 * **judge, pixel-free**: ``failbench judge`` with the ``random`` detector (reads no pixels);
@@ -16,13 +19,19 @@ process and in a rotated order (the machine is shared; the load average is print
   git revision extracted with ``git archive``, e.g. the merge-base before the change).
 
 Each judge run starts cold (its own ``FAILBENCH_CACHE`` and datasets cache) and is timed from
-its call to its return inside the child (interpreter start and imports are not counted on
-either side); the floor is timed the same way. Printed: medians (min-max) and the ratio of each
-row to the floor; the goal is at most 1.5x.
+its call to its return inside the child (interpreter start and the imports before the call are
+not counted on either side); the floor is timed the same way. Modules are imported from
+bytecode, as an installed package's are: an untimed run of each row first writes it (under
+``PYTHONPYCACHEPREFIX`` in the scratch folder); with ``PYTHONDONTWRITEBYTECODE`` set, as on this
+machine, every child would otherwise compile the modules the judge imports on its way, a cost
+no installed copy pays.
+Printed per shape: medians (min-max) of wall time and of the process's CPU time (all its
+threads; steadier on a busy machine), and the ratio of each row to the floor; the goal is at
+most 1.5x.
 
-Run: ``python benchmarks/judge_frames.py`` (``--reps N``, ``--old REV``, ``--episodes N``,
-``--frames N`` for longer episodes, ``--quick``: a tiny dataset, one round, what
-``tests/benchmarks/test_judge_frames.py`` runs). Nothing is downloaded.
+Run: ``python benchmarks/judge_frames.py`` (``--reps N``, ``--old REV``, ``--shape short|long``
+for one shape, ``--quick``: tiny datasets of both shapes, one round, what
+``tests/test_benchmarks.py`` runs). Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -39,8 +48,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 CAM = "observation.images.front"
-FULL = {"episodes": 12, "frames": 300, "width": 320, "height": 240}
-QUICK = {"episodes": 3, "frames": 30, "width": 64, "height": 48}
+SHAPES = {
+    "short": {"episodes": 12, "frames": 300, "width": 320, "height": 240},
+    "long": {"episodes": 4, "frames": 1800, "width": 320, "height": 240},
+}
+QUICK = {
+    "short": {"episodes": 3, "frames": 30, "width": 64, "height": 48},
+    "long": {"episodes": 2, "frames": 120, "width": 64, "height": 48},
+}
 FPS = 30
 PER_VIEW = 32
 
@@ -48,15 +63,22 @@ PER_VIEW = 32
 # --- the sides, each run in a child process ----------------------------------------------------
 
 
-def floor(ds: Path) -> float:
-    """Seek to and decode the protocol's frames with PyAV alone; returns seconds."""
+def _cpu() -> float:
+    import resource
+
+    usage = resource.getrusage(resource.RUSAGE_SELF)  # every thread of the process
+    return usage.ru_utime + usage.ru_stime
+
+
+def floor(ds: Path) -> tuple[float, float]:
+    """Seek to and decode the protocol's frames with PyAV alone; returns (wall, CPU) seconds."""
     import av
     import numpy as np
     import pyarrow.parquet as pq
 
     info = json.loads((ds / "meta" / "info.json").read_text())
     episodes = pq.read_table(next((ds / "meta" / "episodes").glob("*/*.parquet"))).to_pylist()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu()
     n_read = 0
     for row in episodes:
         path = ds / info["video_path"].format(
@@ -77,9 +99,9 @@ def floor(ds: Path) -> float:
                         frame.to_ndarray(format="rgb24")
                         n_read += 1
                         break
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, _cpu() - cpu
     assert n_read == len(episodes) * min(PER_VIEW, episodes[0]["length"]), n_read
-    return elapsed
+    return elapsed, cpu
 
 
 class _Instant:
@@ -100,7 +122,7 @@ class _Instant:
         pass
 
 
-def judge_run(ds: Path, out: Path, pixels: bool) -> float:
+def judge_run(ds: Path, out: Path, pixels: bool) -> tuple[float, float]:
     # What any judge process has loaded before its first episode (the CLI imports the same):
     # not counted, as the floor's import of av is not.
     import datasets  # noqa: F401
@@ -117,11 +139,11 @@ def judge_run(ds: Path, out: Path, pixels: bool) -> float:
         bootstrap=50,
         backend_factory=(lambda d, c: _Instant()) if pixels else None,
     )
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), _cpu()
     result = judge(opts)
-    elapsed = time.perf_counter() - start
+    elapsed, cpu = time.perf_counter() - start, _cpu() - cpu
     assert result.run.exit_code == 0
-    return elapsed
+    return elapsed, cpu
 
 
 def _child(args: argparse.Namespace) -> None:
@@ -129,10 +151,10 @@ def _child(args: argparse.Namespace) -> None:
         sys.path.insert(0, args.tree)
     ds = Path(args.dataset)
     if args.side == "floor":
-        seconds = floor(ds)
+        seconds, cpu = floor(ds)
     else:
-        seconds = judge_run(ds, Path(args.out), pixels=args.side == "pixels")
-    print(json.dumps({"seconds": seconds}))
+        seconds, cpu = judge_run(ds, Path(args.out), pixels=args.side == "pixels")
+    print(json.dumps({"seconds": seconds, "cpu": cpu}))
 
 
 # --- the parent: write the dataset, run the rounds, print the table ----------------------------
@@ -150,31 +172,60 @@ def _old_tree(spec: str, scratch: Path) -> Path:
     return dest
 
 
-def _run_side(side: str, ds: Path, scratch: Path, tree: Path, n: int) -> float:
-    run = scratch / f"{side}-{tree.name}-{n}"
+def _run_side(side: str, ds: Path, scratch: Path, tree: Path, run: str) -> tuple[float, float]:
+    folder = scratch / "runs" / run
     env = {
         **os.environ,
-        "FAILBENCH_CACHE": str(run / "cache"),
-        "HF_DATASETS_CACHE": str(run / "hf-datasets"),
+        "FAILBENCH_CACHE": str(folder / "cache"),
+        "HF_DATASETS_CACHE": str(folder / "hf-datasets"),
         "HF_HUB_OFFLINE": "1",
         "HF_DATASETS_OFFLINE": "1",
         "PYTHONPATH": str(tree),
+        "PYTHONPYCACHEPREFIX": str(scratch / "pycache"),
     }
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     cmd = [sys.executable, str(Path(__file__).resolve()), "--side", side, "--dataset", str(ds),
-           "--out", str(run / "out"), "--tree", str(tree)]  # fmt: skip
+           "--out", str(folder / "out"), "--tree", str(tree)]  # fmt: skip
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=scratch)
     if done.returncode != 0:
         raise SystemExit(f"{side} ({tree}) failed:\n{done.stderr[-3000:]}")
-    return float(json.loads(done.stdout.strip().splitlines()[-1])["seconds"])
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    return float(got["seconds"]), float(got["cpu"])
+
+
+def _table(shape: dict, reps: int, rows: list, times: dict) -> list[str]:
+    """One shape's rows: medians (min-max) of wall and CPU seconds, and their ratio to the
+    floor's medians."""
+    base = [statistics.median(t[k] for t in times["floor"]) for k in (0, 1)]
+    n = shape["episodes"] * min(PER_VIEW, shape["frames"])
+    lines = [
+        f"{shape['name']}: {shape['episodes']} episodes x {shape['frames']} frames,"
+        f" {shape['width']}x{shape['height']}, AV1 GOP 2, one shared file; {n} frames read;"
+        f" {reps} round(s)",
+        f"{'row':<24} {'wall s':>7} {'min-max':>11} {'x floor':>8}"
+        f" {'CPU s':>7} {'min-max':>11} {'x floor':>8}",
+    ]
+    for name, _, _ in rows:
+        cells = []
+        for k in (0, 1):
+            ts = [t[k] for t in times[name]]
+            med = statistics.median(ts)
+            cells.append(f"{med:7.2f} {min(ts):5.2f}-{max(ts):<5.2f} {med / base[k]:8.2f}")
+        lines.append(f"{name:<24} {' '.join(cells)}")
+    ratio = max(
+        statistics.median(t[0] for t in times[k]) for k in ("judge, pixel-free", "judge, pixels")
+    )
+    lines.append(f"ratio, {shape['name']} (slower judge row / floor, wall): {ratio / base[0]:.2f}"
+                 " (goal <= 1.5)")  # fmt: skip
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a tiny dataset, one round")
+    parser.add_argument("--quick", action="store_true", help="tiny datasets, one round")
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--old", help="a tree (folder or git revision) to run the judge rows of")
-    parser.add_argument("--episodes", type=int, help="episodes (default 12; quick 3)")
-    parser.add_argument("--frames", type=int, help="frames an episode (default 300; quick 30)")
+    parser.add_argument("--shape", choices=sorted(SHAPES), help="one shape only (default both)")
     parser.add_argument("--side", choices=["floor", "free", "pixels"], help=argparse.SUPPRESS)
     parser.add_argument("--dataset", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
@@ -186,37 +237,45 @@ def main(argv: list[str] | None = None) -> int:
     sys.path.insert(0, str(ROOT))
     from tests.judge.v3_shared import write_v3_dataset
 
-    shape = dict(QUICK if args.quick else FULL)
-    shape.update({k: v for k, v in (("episodes", args.episodes), ("frames", args.frames)) if v})
+    names = [args.shape] if args.shape else list(SHAPES)
+    shapes = [{"name": k, **(QUICK if args.quick else SHAPES)[k]} for k in names]
     reps = 1 if args.quick else max(1, args.reps)
     print(f"load average at start: {os.getloadavg()} (a shared machine: compare rows of one run)")
     with tempfile.TemporaryDirectory(prefix="judge-frames-") as tmp:
         scratch = Path(tmp)
-        ds = write_v3_dataset(scratch / "robot", fps=FPS, codec="av1", gop=2, **shape)
         rows = [("floor", "floor", ROOT), ("judge, pixel-free", "free", ROOT),
                 ("judge, pixels", "pixels", ROOT)]  # fmt: skip
         if args.old:
             old = _old_tree(args.old, scratch)
             rows += [("old judge, pixel-free", "free", old), ("old judge, pixels", "pixels", old)]
-        times: dict[str, list[float]] = {name: [] for name, _, _ in rows}
+        data = {}
+        for shape in shapes:
+            dims = {k: v for k, v in shape.items() if k != "name"}
+            data[shape["name"]] = write_v3_dataset(
+                scratch / shape["name"], fps=FPS, codec="av1", gop=2, **dims
+            )
+        # One untimed run of each row first: it writes the bytecode of every module the row
+        # imports (the package's and its dependencies') under the scratch folder's prefix.
+        for name, side, tree in rows:
+            _run_side(
+                side,
+                data[shapes[0]["name"]],
+                scratch,
+                tree,
+                f"warm-{rows.index((name, side, tree))}",
+            )
+        times = {s["name"]: {name: [] for name, _, _ in rows} for s in shapes}
         for rep in range(reps):
-            order = rows[rep % len(rows) :] + rows[: rep % len(rows)]
-            for name, side, tree in order:
-                times[name].append(_run_side(side, ds, scratch, tree, rep))
-    base = statistics.median(times["floor"])
-    n = shape["episodes"] * PER_VIEW
-    print(
-        f"\n{shape['episodes']} episodes x {shape['frames']} frames, {shape['width']}x"
-        f"{shape['height']}, AV1 GOP 2, one shared file; {n} frames sampled; {reps} round(s)"
-    )
-    print(f"{'row':<24} {'median s':>9} {'min-max':>14} {'x floor':>8}")
-    for name, _, _ in rows:
-        ts = times[name]
-        med = statistics.median(ts)
-        print(f"{name:<24} {med:9.2f} {min(ts):6.2f}-{max(ts):<7.2f} {med / base:8.2f}")
-    ratio = max(statistics.median(times[k]) for k in ("judge, pixel-free", "judge, pixels"))
-    print(f"ratio (slower judge row / floor): {ratio / base:.2f} (goal <= 1.5)")
-    print(f"load average at end: {os.getloadavg()}")
+            for k, shape in enumerate(shapes):
+                # Rotated per round and per shape, so no row always runs first or after another.
+                turn = (rep + k) % len(rows)
+                for name, side, tree in rows[turn:] + rows[:turn]:
+                    run = f"{shape['name']}-{side}-{rows.index((name, side, tree))}-{rep}"
+                    ds = data[shape["name"]]
+                    times[shape["name"]][name].append(_run_side(side, ds, scratch, tree, run))
+    for shape in shapes:
+        print("\n" + "\n".join(_table(shape, reps, rows, times[shape["name"]])))
+    print(f"\nload average at end: {os.getloadavg()}")
     return 0
 
 
