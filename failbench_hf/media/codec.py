@@ -463,6 +463,32 @@ def frame_rgb(frame: av.VideoFrame, size: tuple[int, int]) -> np.ndarray:
     )
 
 
+class SampledRows:
+    """The output of a sampler, filled as the decoder reaches each wanted frame: ``wanted``
+    are the unique indices in order; :meth:`put` converts the frame of ``wanted[k]`` to RGB
+    once (at :func:`output_size`) into every row that shows it (repeats when the clip is
+    shorter than the count asked for). The one rule for :func:`sample_video` and the reference
+    reader (:mod:`failbench_hf.media.reference`), which differ only in how they reach a
+    frame (decoding through, or seeking)."""
+
+    def __init__(self, indices: np.ndarray, max_side: int | None) -> None:
+        self.wanted, self._first, self._counts = np.unique(
+            indices, return_index=True, return_counts=True
+        )
+        self._rows = len(indices)
+        self._max_side = max_side
+        self._size: tuple[int, int] | None = None
+        self.out: np.ndarray | None = None
+
+    def put(self, k: int, frame: av.VideoFrame) -> None:
+        if self._size is None:
+            self._size = output_size(frame.width, frame.height, self._max_side)
+        arr = frame_rgb(frame, self._size)
+        if self.out is None:
+            self.out = np.empty((self._rows, *arr.shape), dtype=np.uint8)
+        self.out[self._first[k] : self._first[k] + self._counts[k]] = arr
+
+
 def _decode_at(
     opened: tuple[av.container.InputContainer, av.VideoStream],
     label: str,
@@ -488,11 +514,8 @@ def _decode_at(
     except MediaError:
         container.close()
         raise
-    # Unique wanted indices in order, and for each, the output rows it fills (duplicates when
-    # the clip is shorter than num_frames).
-    wanted, first_row, counts = np.unique(indices, return_index=True, return_counts=True)
-    out: np.ndarray | None = None
-    size: tuple[int, int] | None = None
+    rows = SampledRows(indices, max_side)
+    wanted = rows.wanted
     k = 0  # next position in ``wanted``
     n = 0  # frames decoded so far
     with container:
@@ -501,13 +524,7 @@ def _decode_at(
                 if frame.width * frame.height > MAX_PIXELS:  # a mid-stream change of size
                     check_decoded_size(label, frame.width, frame.height, 1, limit=limit)
                 if k < len(wanted) and n == wanted[k]:
-                    if size is None:
-                        size = output_size(frame.width, frame.height, max_side)
-                    arr = frame_rgb(frame, size)
-                    if out is None:
-                        out = np.empty((len(indices), *arr.shape), dtype=np.uint8)
-                    row = first_row[k]
-                    out[row : row + counts[k]] = arr
+                    rows.put(k, frame)
                     k += 1
                 n += 1
                 # No early break after the last wanted frame: it is the last frame of the clip
@@ -515,7 +532,16 @@ def _decode_at(
                 # flush, and running it is what proves the count was right.
         except (av.error.FFmpegError, EOFError) as exc:
             raise MediaError(f"{label}: decoding failed at frame {n} ({exc})") from exc
-    return (out if k == len(wanted) else None), n, fps
+    return (rows.out if k == len(wanted) else None), n, fps
+
+
+def check_sampling(label: str, num_frames: int, max_side: int | None) -> None:
+    """The arguments every sampler takes, checked: :func:`sample_video` and the reference
+    reader (:func:`failbench_hf.media.reference.read_range`)."""
+    if num_frames < 1:
+        raise ValueError(f"{label}: num_frames must be at least 1, got {num_frames}")
+    if max_side is not None and max_side < 1:
+        raise ValueError(f"{label}: max_side must be positive, got {max_side}")
 
 
 def sample_video(
@@ -554,10 +580,7 @@ def sample_video(
     stream, holds no frames, is truncated, fails to decode or would not fit in memory.
     """
     label = source_name(video, name)
-    if num_frames < 1:
-        raise ValueError(f"{label}: num_frames must be at least 1, got {num_frames}")
-    if max_side is not None and max_side < 1:
-        raise ValueError(f"{label}: max_side must be positive, got {max_side}")
+    check_sampling(label, num_frames, max_side)
     _refuse_truncated(video, label)
     # One open serves the count and the decode when the container records the count (mp4/mov:
     # reading it reads no packet); a second open of every clip was 5.7% of a C=64 run's CPU

@@ -353,8 +353,7 @@ def read_range(
     reference was made (its digest), holds no frame in the range, or does not decode.
     """
     label = name or ref.describe()
-    if num_frames < 1:
-        raise ValueError(f"{label}: num_frames must be at least 1, got {num_frames}")
+    codec.check_sampling(label, num_frames, max_side)
     container, stream = _open(ref, label, thread_type)
     with container:
         index = _indexed(container, stream, ref, label)
@@ -380,14 +379,12 @@ def read_range(
 def _decode_at_pts(container, stream, index: RangeIndex, indices, max_side, label) -> np.ndarray:
     """The frames at ``index.pts[indices]``: seek to the keyframe before each, unless the
     decoder already stands between that keyframe and the frame, then decode on to it."""
-    wanted, first_row, counts = np.unique(indices, return_index=True, return_counts=True)
-    out: np.ndarray | None = None
-    size: tuple[int, int] | None = None
+    rows = codec.SampledRows(indices, max_side)
     frames = None  # the decoder's output since the last seek
     at: int | None = None  # the pts of the last frame it gave
     keys = index.keyframes
     try:
-        for k, i in enumerate(wanted):
+        for k, i in enumerate(rows.wanted):
             target = int(index.pts[i])
             before = keys[keys <= target]
             key = int(before[-1]) if len(before) else None
@@ -409,16 +406,11 @@ def _decode_at_pts(container, stream, index: RangeIndex, indices, max_side, labe
                 )
             if frame.width * frame.height > codec.MAX_PIXELS:  # a mid-stream change of size
                 codec.check_decoded_size(label, frame.width, frame.height, 1)
-            if size is None:
-                size = codec.output_size(frame.width, frame.height, max_side)
-            arr = codec.frame_rgb(frame, size)
-            if out is None:
-                out = np.empty((len(indices), *arr.shape), dtype=np.uint8)
-            out[first_row[k] : first_row[k] + counts[k]] = arr
+            rows.put(k, frame)
     except (av.error.FFmpegError, EOFError) as exc:
         raise MediaError(f"{label}: decoding failed ({exc})") from exc
-    assert out is not None
-    return out
+    assert rows.out is not None
+    return rows.out
 
 
 def _seek_to(container, stream, target: int, key: int | None, index: RangeIndex, label: str):
