@@ -45,9 +45,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from statistics import NormalDist
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..eval.runconfig import RunConfig
 
 DEFAULT_BOOTSTRAP = 2000
 CONFIDENCE = 0.95
@@ -199,22 +202,39 @@ def calibration_from_verdicts(
     return Calibration(tp, n_pos, tn, n_neg, **meta)
 
 
-def detector_protocol(config: Mapping[str, Any]) -> dict[str, Any]:
-    """What makes a run's verdicts one detector's (read from a run config as ``config.json``
-    records it): the detector's config less its descriptions and transport options, the task's
-    frame protocol and question, and the localizers of its transforms."""
-    det = dict((config.get("detector") or {}).get("config") or {})
+def _parts(config: RunConfig | Mapping[str, Any]) -> tuple[Mapping, Mapping, list[Any]]:
+    """A run config's task, detector and localizers: a :class:`RunConfig` (a run's
+    ``config.json`` as :func:`~failbench_hf.eval.runconfig.read_run_config` reads it), or the
+    same parts as a mapping (:func:`judged_protocol`: a judge's, before its run folder is
+    written)."""
+    from ..eval.runconfig import RunConfig
+
+    if isinstance(config, RunConfig):
+        return config.task, config.detector, list(config.localizers or [])
+    return (
+        config.get("task") or {},
+        config.get("detector") or {},
+        list(config.get("localizers") or []),
+    )
+
+
+def detector_protocol(config: RunConfig | Mapping[str, Any]) -> dict[str, Any]:
+    """What makes a run's verdicts one detector's (read from its :class:`RunConfig`): the
+    detector's config less its descriptions and transport options, the task's frame protocol
+    and question, and the localizers of its transforms."""
+    task_part, det_part, localizers = _parts(config)
+    det = dict(det_part.get("config") or {})
     for key in _DESCRIPTIVE:
         det.pop(key, None)
     options = {
         k: v for k, v in (det.pop("backend_options", None) or {}).items()
         if k not in TRANSPORT_OPTIONS
     }  # fmt: skip
-    task = (config.get("task") or {}).get("config") or {}
+    task = task_part.get("config") or {}
     return {
         "detector": {**det, "backend_options": options},
         "task": {k: task.get(k) for k in _PROTOCOL_TASK_KEYS},
-        "localizers": config.get("localizers") or [],
+        "localizers": localizers,
     }
 
 
@@ -237,20 +257,20 @@ def judged_protocol(task: Any, detector: Any, model_args: dict[str, Any]) -> dic
 
 
 def check_same_protocol(
-    calibration: Mapping[str, Any], judged: Mapping[str, Any], where: str
+    calibration: RunConfig | Mapping[str, Any], judged: RunConfig | Mapping[str, Any], where: str
 ) -> None:
     """Refuse a calibration run (config ``calibration``, folder ``where``) whose detector
     protocol differs from the judged run's, naming both detectors and every difference."""
-    from ..eval.rundir import config_differences
+    from ..eval.runconfig import config_differences
 
     diffs = config_differences(detector_protocol(calibration), detector_protocol(judged))
     if not diffs:
         return
 
-    def name(config: Mapping[str, Any]) -> str:
-        det = config.get("detector") or {}
+    def name(config: RunConfig | Mapping[str, Any]) -> str:
+        task_part, det, _ = _parts(config)
         model = (det.get("config") or {}).get("model")
-        task = (config.get("task") or {}).get("name")
+        task = task_part.get("name")
         return f"{det.get('name')}" + (f" ({model})" if model else "") + f", task {task}"
 
     raise CalibrationError(
@@ -263,22 +283,23 @@ def check_same_protocol(
 def calibration_from_run(
     run: str | Path,
     subsets: Sequence[str] | None,
-    judged: Mapping[str, Any] | None = None,
+    judged: RunConfig | Mapping[str, Any] | None = None,
 ) -> Calibration:
     """The detector's sensitivity and specificity on a finished run: a ``failbench eval`` run
     on ``subsets`` (all of the run's when None) with its dataset's labels, or a judged run's
     labelled episodes. With ``judged`` (the judging run's config), a run of another protocol is
     refused (:func:`check_same_protocol`)."""
-    from ..eval.rundir import read_run_config
+    from ..eval.dataset import RunError
+    from ..eval.runconfig import read_run_config
     from .task import is_judged_run
 
     try:
         config = read_run_config(run)
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, RunError) as exc:
         raise CalibrationError(f"--calibrate-on {run}: {exc}") from exc
     if judged is not None:
         check_same_protocol(config, judged, str(run))
-    detector = str((config.get("detector") or {}).get("name") or "")
+    detector = config.detector_name
     if is_judged_run(config):
         return _from_judged_run(run, detector)
     from ..eval.join import JoinError, check_joined, join_path
@@ -335,7 +356,7 @@ def _from_judged_run(run: str | Path, detector: str) -> Calibration:
 def calibration_from_runs(
     runs: Sequence[str | Path],
     subsets: Sequence[str] | None,
-    judged: Mapping[str, Any] | None = None,
+    judged: RunConfig | Mapping[str, Any] | None = None,
 ) -> Calibration:
     """Several calibration runs pooled (each checked as :func:`calibration_from_run` does):
     e.g. the detector's FailBench run on the closest subsets beside the user's own labelled

@@ -16,8 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from ...eval.join import JoinError, Reference, check_joined, join
-from ...eval.prediction_lines import Answer, PredictionsFormatError, run_parser
+from ...eval.prediction_lines import Answer, PredictionsFormatError
 from ...eval.predictions import read_answers, resolve_predictions_path
+from ...eval.runconfig import RunConfig
 from ...subsets import LABEL_NAMES, SUBSETS
 
 
@@ -35,7 +36,7 @@ class BrowseRun:
     index: int
     predictions: Path
     label: str
-    config: dict[str, Any] | None
+    config: RunConfig | None
     answers: dict[str, int] = field(default_factory=dict)
     # What the join found about the records (labels that disagree with the dataset's, a torn
     # last line): said on the page, never used.
@@ -192,7 +193,7 @@ class Details:
 def open_runs(paths: Sequence[str | Path]) -> list[BrowseRun]:
     """Each run's predictions file, name and config (its answers are read by :func:`join_runs`
     once the dataset they are joined to is known)."""
-    from ...eval.rundir import read_run_config, run_label
+    from ...eval.runconfig import read_run_config, run_label
 
     runs = []
     for i, path in enumerate(paths):
@@ -212,7 +213,9 @@ def join_runs(
     kept, its raw answers and traces go to ``details``."""
     for run in runs:
         try:
-            answers = read_answers(run.predictions, run_parser(run.config))
+            answers = read_answers(
+                run.predictions, run.config.parser() if run.config is not None else None
+            )
         except PredictionsFormatError as exc:
             raise BrowseError(f"{run.predictions.parent}: {exc}") from None
         if not answers.answers and not answers.problems:
@@ -239,7 +242,7 @@ def dataset_spec(given: str | None, runs: Sequence[BrowseRun]) -> str:
         return given
     specs = set()
     for run in runs:
-        ds = (run.config or {}).get("dataset") or {}
+        ds = run.config.dataset if run.config else {}
         if not isinstance(ds, Mapping):
             continue
         spec = ds.get("spec")
