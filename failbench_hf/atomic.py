@@ -29,8 +29,15 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 
-def write_bytes_atomic(path: str | Path, data: bytes, *, mode: int = 0o644) -> Path:
-    """Write ``data`` to ``path`` through a fsynced temporary sibling and a rename."""
+def write_bytes_atomic(
+    path: str | Path, data: bytes, *, mode: int = 0o644, durable: bool = True
+) -> Path:
+    """Write ``data`` to ``path`` through a fsynced temporary sibling and a rename.
+
+    ``durable=False`` skips the fsync, for a cache entry whose reader checks what it reads
+    (a crash may leave the entry empty or cut short: a miss, never a wrong answer). On a busy
+    disk one fsync can take a tenth of a second; a cold ``failbench judge`` made one per
+    episode view for its frame memo alone (issue 24's benchmark)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -38,7 +45,8 @@ def write_bytes_atomic(path: str | Path, data: bytes, *, mode: int = 0o644) -> P
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                os.fsync(fh.fileno())
         os.chmod(tmp, mode)  # mkstemp makes 0600; these files are meant to be shared
         os.replace(tmp, path)
     except BaseException:
@@ -48,15 +56,15 @@ def write_bytes_atomic(path: str | Path, data: bytes, *, mode: int = 0o644) -> P
     return path
 
 
-def write_text_atomic(path: str | Path, text: str) -> Path:
+def write_text_atomic(path: str | Path, text: str, *, durable: bool = True) -> Path:
     """UTF-8 text, ``\\n`` line ends, written atomically."""
-    return write_bytes_atomic(path, text.encode("utf-8"))
+    return write_bytes_atomic(path, text.encode("utf-8"), durable=durable)
 
 
-def write_json_atomic(path: str | Path, data: Any) -> Path:
+def write_json_atomic(path: str | Path, data: Any, *, durable: bool = True) -> Path:
     """Indented, key-sorted JSON written atomically (non-JSON values become strings)."""
     text = json.dumps(data, indent=2, sort_keys=True, ensure_ascii=False, default=str) + "\n"
-    return write_text_atomic(path, text)
+    return write_text_atomic(path, text, durable=durable)
 
 
 class NotOwnFile(OSError):

@@ -20,6 +20,18 @@ def test_writes_and_replaces(tmp_path):
     assert sorted(x.name for x in p.parent.iterdir()) == ["config.json"]
 
 
+def test_only_durable_writes_fsync(tmp_path, monkeypatch):
+    """Run files are fsynced; a cache entry (durable=False: its reader checks it) is not, as
+    an fsync on a busy disk costs more than the entry saves."""
+    synced = []
+    real = os.fsync
+    monkeypatch.setattr(os, "fsync", lambda fd: (synced.append(fd), real(fd)))
+    write_json_atomic(tmp_path / "run.json", {"a": 1})
+    assert len(synced) == 1
+    write_json_atomic(tmp_path / "cache.json", {"a": 1}, durable=False)
+    assert len(synced) == 1 and json.loads((tmp_path / "cache.json").read_text()) == {"a": 1}
+
+
 def test_a_failed_write_keeps_the_old_file(tmp_path, monkeypatch):
     p = tmp_path / "results.json"
     write_bytes_atomic(p, b"old")

@@ -327,7 +327,8 @@ def _file_digest(path: Path) -> bytes:
         while chunk := f.read(1 << 22):
             h.update(chunk)
     with contextlib.suppress(OSError):
-        write_json_atomic(memo, {"sha256": h.hexdigest(), "stat": stamp})
+        # A cache (a damaged entry is read as a miss): no fsync.
+        write_json_atomic(memo, {"sha256": h.hexdigest(), "stat": stamp}, durable=False)
     return h.digest()
 
 
@@ -391,7 +392,9 @@ def content_fingerprint(ds: Any) -> str:
     value = f"{FINGERPRINT_SCHEME}:{h.hexdigest()[:32]}:{len(ds)}"
     if cached is not None:
         with contextlib.suppress(OSError):
-            write_json_atomic(cached, {"fingerprint": value, "cache_files": key})
+            write_json_atomic(
+                cached, {"fingerprint": value, "cache_files": key}, durable=False
+            )  # a cache (a damaged entry is read as a miss): no fsync
     return value
 
 

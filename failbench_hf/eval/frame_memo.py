@@ -109,6 +109,6 @@ def _read(path: Path) -> dict | None:
 def _write(path: Path, data: dict) -> None:
     # A cache: a read-only or full cache costs the next run a decode, never this run's answer.
     try:
-        write_json_atomic(path, data)
+        write_json_atomic(path, data, durable=False)  # _read checks an entry
     except OSError:
         pass
