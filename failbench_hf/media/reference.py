@@ -27,8 +27,9 @@ What the run reads is fingerprinted: :func:`index_range` hashes the packets it r
 keyframe before the range to its end: their timestamps, flags and bytes) with the stream's
 codec, size and extradata. The judge stores that digest in the episode's row, so the dataset's
 content fingerprint changes when a referenced video's frames do (a same-size edit included),
-and :func:`read_range` refuses a file whose digest is no longer the row's. A process demuxes a
-range once while the file's state (size, times, ctime included) stays the same.
+and :func:`read_range` refuses a file whose digest is no longer the row's. A range is read once
+while the file's state (inode, size, times, ctime included) stays the same: remembered in the
+process and in the cache (``reference-index/``), so a rerun or resume reads no byte again.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from ..atomic import write_bytes_atomic
+from ..atomic import write_bytes_atomic, write_json_atomic
 from . import codec
 from .codec import SampledVideo
 from .files import MediaError, VideoSource, safe_key
@@ -288,10 +289,12 @@ def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):
                 yield dts, dts, e.is_keyframe, data
 
 
-# The ranges this process has demuxed, by file state: the judge indexes every episode to write
-# its rows, then the runner reads the same ranges moments later. The state includes the ctime,
-# which a write or a utime() always moves, so an edit in between (even one that restores the
-# size and mtime) is a miss and is demuxed, and checked against the row's digest, again.
+# The ranges read before, by file state: in this process (the judge indexes every episode to
+# write its rows, then the runner reads the same ranges moments later), and on disk under the
+# cache (a rerun, a resume, each shard of a sharded run index every episode again: without it,
+# each read and hashed every byte of the input's videos). The state includes the ctime, which a
+# write or a utime() always moves and nothing sets back, so an edit (even one that restores the
+# size and mtime) is a miss: the range is read again and checked against the row's digest.
 _INDEXES: dict[tuple, RangeIndex] = {}
 _INDEXES_LOCK = threading.Lock()
 _INDEXES_MAX = 4096
@@ -306,6 +309,51 @@ def _memo_key(ref: VideoRange) -> tuple | None:
     return (str(ref.path), ref.start_s, ref.end_s, state)
 
 
+def _memo_file(key: tuple) -> Path:
+    from ..resources import cache_root
+
+    name = hashlib.sha256(json.dumps([DIGEST_SCHEME, *key]).encode("utf-8")).hexdigest()[:32]
+    return cache_root() / "reference-index" / name[:2] / f"{name}.json"
+
+
+def _stored(key: tuple) -> RangeIndex | None:
+    """The index the cache holds for ``key``; None for none, or an entry that is not whole
+    (a cache entry is written without fsync: a crash may cut it short)."""
+    try:
+        data = json.loads(_memo_file(key).read_text(encoding="utf-8"))
+        if data["key"] != json.loads(json.dumps([DIGEST_SCHEME, *key])):
+            return None
+        index = RangeIndex(
+            pts=np.array(data["pts"], dtype=np.int64),
+            keyframes=np.array(data["keyframes"], dtype=np.int64),
+            time_base=float(data["time_base"]),
+            fps=float(data["fps"]),
+            width=int(data["width"]),
+            height=int(data["height"]),
+            digest=str(data["digest"]),
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return index if index.digest.startswith("sha256:") else None
+
+
+def _store(key: tuple, index: RangeIndex) -> None:
+    data = {
+        "key": [DIGEST_SCHEME, *key],
+        "pts": index.pts.tolist(),
+        "keyframes": index.keyframes.tolist(),
+        "time_base": index.time_base,
+        "fps": index.fps,
+        "width": index.width,
+        "height": index.height,
+        "digest": index.digest,
+    }
+    try:  # a cache: one that cannot be written costs the next run a read, nothing else
+        write_json_atomic(_memo_file(key), data, durable=False)
+    except OSError:
+        pass
+
+
 def _indexed(container, stream, ref: VideoRange, label: str) -> RangeIndex:
     """:func:`_index`, or what it gave for the same range of the file in the same state."""
     key = _memo_key(ref)
@@ -313,7 +361,11 @@ def _indexed(container, stream, ref: VideoRange, label: str) -> RangeIndex:
         found = _INDEXES.get(key) if key is not None else None
     if found is not None:
         return found
-    index = _index(container, stream, ref, label)
+    index = _stored(key) if key is not None else None
+    if index is None:
+        index = _index(container, stream, ref, label)
+        if key is not None:
+            _store(key, index)
     if key is not None:
         with _INDEXES_LOCK:
             if len(_INDEXES) >= _INDEXES_MAX:

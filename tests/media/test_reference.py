@@ -159,6 +159,35 @@ def test_a_same_size_edit_changes_the_digest_and_is_refused(shared, tmp_path):
     assert index_range(other).digest == index_range(VideoRange(source, 0.0, other.end_s)).digest
 
 
+def test_a_rerun_reads_the_index_from_the_cache_until_the_file_is_touched(
+    shared, tmp_path, monkeypatch
+):
+    """A rerun or resume (a new process: this one's memo emptied) reads a range's index from
+    the cache, not the file; a same-size, same-mtime edit moves the ctime, so it is read again
+    and its new digest refuses the old reference."""
+    from failbench_hf.media import reference
+
+    monkeypatch.setenv("FAILBENCH_CACHE", str(tmp_path / "cache"))
+    _, source, _ = shared
+    path = tmp_path / "file-000.mp4"
+    path.write_bytes(source.read_bytes())
+    ref = VideoRange(path, FRAMES / FPS, 2 * FRAMES / FPS - 0.5 / FPS)
+    made = index_range(ref)
+    assert list((tmp_path / "cache" / "reference-index").glob("*/*.json"))
+    reads = []
+    real = reference._index
+    monkeypatch.setattr(reference, "_index", lambda *a: (reads.append(a), real(*a))[1])
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    again = index_range(ref)
+    assert reads == [] and again.digest == made.digest
+    assert np.array_equal(again.pts, made.pts) and again.fps == made.fps
+    flip_a_byte_in_place(path, 1.5 * FRAMES / FPS)
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    assert index_range(ref).digest != made.digest and len(reads) == 1
+    with pytest.raises(media.MediaError, match="changed since its episodes were read"):
+        read_range(VideoRange(ref.path, ref.start_s, ref.end_s, made.digest), 4)
+
+
 def test_video_native_backends_get_a_file(shared, tmp_path):
     _, path, decoded = shared
     assert reference_clip(VideoRange(path), tmp_path, "s-front") == path  # the user's own file
