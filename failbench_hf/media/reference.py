@@ -25,7 +25,11 @@ counted from the container instead of a full decode:
 
 What the run reads is fingerprinted: :func:`index_range` hashes the packets it reads (from the
 keyframe before the range to its end: their timestamps, flags and bytes) with the stream's
-codec, size and extradata. The judge stores that digest in the episode's row, so the dataset's
+codec, size and extradata, by XXH3-128: the digest tells an edited file from the one the rows
+were made of, as ``datasets``' own fingerprints (xxhash) do; it is no defence against someone
+who writes the user's videos, which nothing here could be. It reads every byte of the range,
+so its speed is what the judge costs beyond the frames on long episodes: SHA-256 was several
+times slower (``benchmarks/judge_frames.py``, the long shape). The judge stores that digest in the episode's row, so the dataset's
 content fingerprint changes when a referenced video's frames do (a same-size edit included),
 and :func:`read_range` refuses a file whose digest is no longer the row's. A range is read once
 while the file's state (inode, size, times, ctime included) stays the same: remembered in the
@@ -47,14 +51,15 @@ from pathlib import Path
 
 import av
 import numpy as np
+import xxhash
 
 from ..atomic import write_bytes_atomic, write_json_atomic
 from . import codec
 from .codec import SampledVideo
 from .files import MediaError, VideoSource, safe_key
 
-#: Bumped when what a digest covers changes (old rows' digests then no longer match).
-DIGEST_SCHEME = 1
+#: Bumped when what a digest covers, or how, changes (old rows' digests then no longer match).
+DIGEST_SCHEME = 2
 _PACKET_HEAD = struct.Struct("<qq?")  # a packet's pts, dts and keyframe flag, in the digest
 
 
@@ -204,7 +209,7 @@ def _read_packets(head: list, ctx, packets, lo: float, hi: float, tb: float):
     """The digest of ``packets`` (``(pts, dts, keyframe, bytes)`` in decode order, from the
     keyframe before the range) up to the range's end, the presentation timestamps inside the
     range and the keyframes met."""
-    h = hashlib.sha256()
+    h = xxhash.xxh3_128()
     h.update(json.dumps(head).encode("utf-8"))
     h.update(bytes(ctx.extradata or b""))
     pts: list[int] = []
@@ -220,7 +225,7 @@ def _read_packets(head: list, ctx, packets, lo: float, hi: float, tb: float):
             keys.append(packet_pts)
         if lo <= packet_pts * tb <= hi:
             pts.append(packet_pts)
-    return f"sha256:{h.hexdigest()[:32]}", pts, keys
+    return f"xxh3:{h.hexdigest()}", pts, keys
 
 
 def _demuxed_packets(container, stream, ref: VideoRange, tb: float, label: str):
@@ -334,7 +339,7 @@ def _stored(key: tuple) -> RangeIndex | None:
         )
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    return index if index.digest.startswith("sha256:") else None
+    return index if index.digest.startswith("xxh3:") else None
 
 
 def _store(key: tuple, index: RangeIndex) -> None:
