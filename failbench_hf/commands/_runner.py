@@ -94,35 +94,20 @@ def run_options(args: argparse.Namespace, **given: Any) -> Any:
     )
 
 
-def run_errors() -> tuple[type[BaseException], ...]:
-    """The errors a run reports in one line and exit 2 (bad configs, run folders, backends, media).
-
-    A :class:`~failbench_hf.eval.backends.retry.ServerUnreachable` (a BackendError) is caught
-    before these by :func:`run_guarded`: exit 1, since the command itself was right."""
-    from ..eval.backends.base import BackendError
-    from ..eval.dataset import RunError
-    from ..eval.predictions import PredictionsFormatError
-    from ..eval.tasks import TaskConfigError
-    from ..media import MediaError
-
-    return (TaskConfigError, RunError, BackendError, MediaError, PredictionsFormatError)
-
-
 def run_guarded(
     command: str,
     start: Callable[[], Any],
     resume: Callable[[Any], str],
-    errors: tuple[type[BaseException], ...] = (),
     items: str = "samples",
 ) -> tuple[int | None, Any]:
     """Call ``start()`` (which runs the runner) as ``failbench <command>``; returns ``(None,
-    its result)``, or ``(exit code, None)`` once the error or interruption is printed.
+    its result)``, or ``(130, None)`` once an interruption is told with how to resume.
 
-    ``resume(summary)`` says how to continue an interrupted run.
+    ``resume(summary)`` says how to continue an interrupted run. Any other error goes up to the
+    command line's one exit rule (:func:`failbench_hf.cli.exit_code`), which prints it in one
+    line with its credentials masked.
     """
-    from ..eval.backends.retry import ServerUnreachable
     from ..eval.runner import RunInterrupted
-    from ..eval.secrets import redact
 
     # Started with SIGINT ignored (a background job of a non-interactive shell, `nohup cmd &`,
     # CI), Ctrl-C / `kill -INT` would do nothing and the run could only be killed, without its
@@ -147,14 +132,6 @@ def run_guarded(
             f"\nfailbench {command}: interrupted before any {items[:-1]} was asked", file=sys.stderr
         )
         return 130, None
-    except ServerUnreachable as exc:
-        # Not a usage error: the command was right, the server is not there (yet).
-        print(f"failbench {command}: {redact(str(exc), [])}", file=sys.stderr)
-        return 1, None
-    except (*run_errors(), *errors) as exc:
-        # Messages may quote a base_url; its credentials are masked here too.
-        print(f"failbench {command}: {redact(str(exc), [])}", file=sys.stderr)
-        return 2, None
     finally:
         if restore:
             signal.signal(signal.SIGINT, inherited)

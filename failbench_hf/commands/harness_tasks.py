@@ -19,9 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import shutil
-import sys
 from pathlib import Path
+
+from ..usage import UsageError
 
 HELP = "write the lmms-eval or lm-eval task folder pointed at a local build, mini or a revision"
 
@@ -52,6 +54,28 @@ class HarnessTasksError(ValueError):
     """An input this command cannot use; the message names it."""
 
 
+class HarnessTasksUsageError(HarnessTasksError, UsageError):
+    """Options that do not go together (``--revision`` for a folder)."""
+
+
+#: The README's run of the harness on the tasks (a 7B Qwen2.5-VL, as the README names it), printed
+#: after the folder is written with the folder's paths in it: a command that runs as printed.
+RUN = {
+    "lmms-eval": ["lmms-eval", "--model", "qwen2_5_vl", "--model_args",
+                  "pretrained=Qwen/Qwen2.5-VL-7B-Instruct,max_num_frames=32", "--tasks",
+                  "failbench", "--batch_size", "1", "--log_samples"],
+    "lm-eval": ["lm-eval", "run", "--model", "hf-multimodal", "--model_args",
+                "pretrained=Qwen/Qwen2.5-VL-7B-Instruct,max_images=96", "--tasks", "failbench",
+                "--batch_size", "8", "--apply_chat_template"],
+}  # fmt: skip
+
+
+def run_command(harness: str, out: Path) -> str:
+    """The README's run of ``harness`` on the folder ``out``, results beside it."""
+    results = out.with_name(out.name + "-results")
+    return shlex.join([*RUN[harness], "--include_path", str(out), "--output_path", str(results)])
+
+
 def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
     """The template's dataset lines, and what they point at (for the message)."""
     from ..eval.dataset import RunError, resolve_dataset
@@ -63,7 +87,7 @@ def _dataset_lines(dataset: str, revision: str | None) -> tuple[str, str]:
     if commit is None:
         folder = Path(location).resolve()
         if revision is not None:
-            raise HarnessTasksError(
+            raise HarnessTasksUsageError(
                 f"--revision {revision}: {folder} is a folder, not a Hub dataset; a folder has"
                 " no revisions"
             )
@@ -115,11 +139,6 @@ def write_task_folder(harness: str, dataset: str, revision: str | None, out: Pat
 
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    try:
-        target = write_task_folder(args.harness, args.dataset, args.revision, out)
-    except HarnessTasksError as exc:
-        print(f"failbench harness-tasks: {exc}", file=sys.stderr)
-        return 2
-    command = "lmms-eval" if args.harness == "lmms-eval" else "lm-eval run"
-    print(f"wrote {out} (reads {target}); run: {command} ... --include_path {out}")
+    target = write_task_folder(args.harness, args.dataset, args.revision, out)
+    print(f"wrote {out} (reads {target}); run: {run_command(args.harness, out)}")
     return 0

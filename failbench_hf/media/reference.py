@@ -15,18 +15,25 @@ counted from the container instead of a full decode:
 * the clip's frames are the video packets whose presentation timestamp ``t`` lies in
   ``[start_s, end_s]`` (within 1 µs, :func:`failbench_hf.media.codec.clip_bounds`: the frames
   :func:`failbench_hf.media.codec.cut_clip` keeps), in presentation order; a whole-file reference is
-  every packet. Counted by demuxing the range (:func:`index_range`), which runs no decoder;
+  every packet. Counted without a decoder (:func:`index_range`): from the container's packet
+  table and the packets' bytes at its offsets where that table stands for the demuxer (MP4
+  without B-frames, as lerobot's AV1 is), else by demuxing the range;
 * the sampled frames are :func:`failbench_hf.media.codec.frame_indices` over that count, and each is
   decoded by seeking to the keyframe before it (or decoding on when no keyframe lies between),
   so it equals a plain decode of the file at that timestamp; a frame that does not come out of
   the decoder at its timestamp is a :class:`MediaError`.
 
-What the run reads is fingerprinted: :func:`index_range` hashes the packets it demuxes (from the
+What the run reads is fingerprinted: :func:`index_range` hashes the packets it reads (from the
 keyframe before the range to its end: their timestamps, flags and bytes) with the stream's
-codec, size and extradata. The judge stores that digest in the episode's row, so the dataset's
+codec, size and extradata, by XXH3-128: the digest tells an edited file from the one the rows
+were made of, as ``datasets``' own fingerprints (xxhash) do; it is no defence against someone
+who writes the user's videos, which nothing here could be. It reads every byte of the range,
+so its speed is what the judge costs beyond the frames on long episodes: SHA-256 was several
+times slower (``benchmarks/judge_frames.py``, the long shape). The judge stores that digest in the episode's row, so the dataset's
 content fingerprint changes when a referenced video's frames do (a same-size edit included),
-and :func:`read_range` refuses a file whose digest is no longer the row's. A process demuxes a
-range once while the file's state (size, times, ctime included) stays the same.
+and :func:`read_range` refuses a file whose digest is no longer the row's. A range is read once
+while the file's state (inode, size, times, ctime included) stays the same: remembered in the
+process and in the cache (``reference-index/``), so a rerun or resume reads no byte again.
 """
 
 from __future__ import annotations
@@ -44,14 +51,15 @@ from pathlib import Path
 
 import av
 import numpy as np
+import xxhash
 
-from ..atomic import write_bytes_atomic
+from ..atomic import write_bytes_atomic, write_json_atomic
 from . import codec
 from .codec import SampledVideo
 from .files import MediaError, VideoSource, safe_key
 
-#: Bumped when what a digest covers changes (old rows' digests then no longer match).
-DIGEST_SCHEME = 1
+#: Bumped when what a digest covers, or how, changes (old rows' digests then no longer match).
+DIGEST_SCHEME = 2
 _PACKET_HEAD = struct.Struct("<qq?")  # a packet's pts, dts and keyframe flag, in the digest
 
 
@@ -150,63 +158,148 @@ def resolve_reference(
 
 
 def _index(container, stream, ref: VideoRange, label: str) -> RangeIndex:
-    """Demux ``ref``'s range from the keyframe before it to its end (no decoder runs)."""
+    """Read ``ref``'s packets from the keyframe before its range to its end (no decoder runs):
+    from the container's packet table and the file's bytes where the table stands for the
+    demuxer (:func:`_table_packets`), else by demuxing. Both read the same packets in the same
+    order, so both give the same digest."""
     tb = float(stream.time_base or 0)
     if not tb:
         raise MediaError(f"{label}: the video stream states no time base")
     ctx = stream.codec_context
     width, height = int(ctx.width or 0), int(ctx.height or 0)
-    h = hashlib.sha256()
     head = [DIGEST_SCHEME, str(ctx.name), width, height, str(stream.time_base)]
-    h.update(json.dumps(head).encode("utf-8"))
-    h.update(bytes(ctx.extradata or b""))
     lo, hi = (
         (-math.inf, math.inf) if ref.start_s is None else codec.clip_bounds(ref.start_s, ref.end_s)
     )
-    pts: list[int] = []
-    keys: list[int] = []
+    found = None
     try:
-        if ref.start_s:
-            container.seek(int(math.floor(ref.start_s / tb)), stream=stream, backward=True)
-        for packet in container.demux(stream):
-            if packet.size == 0:  # the demuxer's end-of-stream marker
-                continue
-            if packet.pts is None:
-                raise MediaError(
-                    f"{label}: a video packet has no timestamp, so its frames cannot be found"
-                    " by seeking"
+        if _table_may_apply(stream):
+            try:
+                found = _read_packets(
+                    head, ctx, _table_packets(container, stream, ref, tb, label), lo, hi, tb
                 )
-            dts = packet.pts if packet.dts is None else packet.dts
-            # Decode timestamps only grow and no frame shows before it is decoded: past the
-            # range's end in decode order, no later packet can fall inside it.
-            if dts * tb > hi:
-                break
-            h.update(_PACKET_HEAD.pack(packet.pts, dts, packet.is_keyframe))
-            h.update(packet)  # the packet's bytes, through the buffer protocol (no copy)
-            if packet.is_keyframe:
-                keys.append(packet.pts)
-            if lo <= packet.pts * tb <= hi:
-                pts.append(packet.pts)
+            except _NotTheDemuxer:
+                pass
+        if found is None:
+            # Afresh: the table's check may have taken packets from ``container``.
+            again, again_stream = _open(ref, label)
+            with again:
+                packets = _demuxed_packets(again, again_stream, ref, tb, label)
+                found = _read_packets(head, again_stream.codec_context, packets, lo, hi, tb)
     except (av.error.FFmpegError, EOFError) as exc:
         raise MediaError(f"{label}: demuxing failed ({exc})") from exc
-    found = np.array(sorted(pts), dtype=np.int64)
-    if len(np.unique(found)) != len(found):
+    except OSError as exc:
+        raise MediaError(f"{label}: reading {ref.path} failed ({exc})") from exc
+    digest, pts, keys = found
+    ordered = np.array(sorted(pts), dtype=np.int64)
+    if len(np.unique(ordered)) != len(ordered):
         raise MediaError(f"{label}: two frames share a timestamp; the clip cannot be sampled")
     return RangeIndex(
-        pts=found,
+        pts=ordered,
         keyframes=np.array(sorted(keys), dtype=np.int64),
         time_base=tb,
         fps=float(stream.average_rate or stream.guessed_rate or 0),
         width=width,
         height=height,
-        digest=f"sha256:{h.hexdigest()[:32]}",
+        digest=digest,
     )
 
 
-# The ranges this process has demuxed, by file state: the judge indexes every episode to write
-# its rows, then the runner reads the same ranges moments later. The state includes the ctime,
-# which a write or a utime() always moves, so an edit in between (even one that restores the
-# size and mtime) is a miss and is demuxed, and checked against the row's digest, again.
+def _read_packets(head: list, ctx, packets, lo: float, hi: float, tb: float):
+    """The digest of ``packets`` (``(pts, dts, keyframe, bytes)`` in decode order, from the
+    keyframe before the range) up to the range's end, the presentation timestamps inside the
+    range and the keyframes met."""
+    h = xxhash.xxh3_128()
+    h.update(json.dumps(head).encode("utf-8"))
+    h.update(bytes(ctx.extradata or b""))
+    pts: list[int] = []
+    keys: list[int] = []
+    for packet_pts, dts, is_key, data in packets:
+        # Decode timestamps only grow and no frame shows before it is decoded: past the
+        # range's end in decode order, no later packet can fall inside it.
+        if dts * tb > hi:
+            break
+        h.update(_PACKET_HEAD.pack(packet_pts, dts, is_key))
+        h.update(data)  # the packet's bytes, through the buffer protocol (no copy)
+        if is_key:
+            keys.append(packet_pts)
+        if lo <= packet_pts * tb <= hi:
+            pts.append(packet_pts)
+    return f"xxh3:{h.hexdigest()}", pts, keys
+
+
+def _demuxed_packets(container, stream, ref: VideoRange, tb: float, label: str):
+    """``(pts, dts, keyframe, bytes)`` of each video packet from the keyframe before the
+    range's start, in decode order, demuxed."""
+    if ref.start_s:
+        container.seek(int(math.floor(ref.start_s / tb)), stream=stream, backward=True)
+    for packet in container.demux(stream):
+        if packet.size == 0:  # the demuxer's end-of-stream marker
+            continue
+        if packet.pts is None:
+            raise MediaError(
+                f"{label}: a video packet has no timestamp, so its frames cannot be found"
+                " by seeking"
+            )
+        dts = packet.pts if packet.dts is None else packet.dts
+        yield packet.pts, dts, packet.is_keyframe, packet
+
+
+class _NotTheDemuxer(Exception):
+    """The packet table does not stand for what demuxing gives: demux instead."""
+
+
+def _table_may_apply(stream) -> bool:
+    """Whether the container's packet table (MP4's sample table, as libavformat read it when
+    the file was opened) may list every packet as the demuxer gives it: it counts all the
+    container's frames, and the codec shows frames in decode order (no B-frames), so a
+    packet's presentation time is its decode time, the one time the table holds."""
+    n = stream.frames
+    return n > 0 and len(stream.index_entries) == n and not stream.codec_context.has_b_frames
+
+
+def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):
+    """What :func:`_demuxed_packets` gives, from the packet table and the file's bytes at
+    each entry's offset. Demuxing makes a Python object of each packet; this reads the table
+    and the bytes, a small part of that cost (issue 24's long episodes).
+
+    The start is the demuxer's seek (the last keyframe at or before the range's start); the
+    first packets the demuxer gives there must be the table's entries, and every entry read
+    must be a plain packet (not one an edit list discards) in growing decode order, else
+    :class:`_NotTheDemuxer` (the caller then demuxes the range afresh)."""
+    entries = stream.index_entries
+    first = 0
+    if ref.start_s:
+        target = int(math.floor(ref.start_s / tb))
+        container.seek(target, stream=stream, backward=True)
+        first = max(0, entries.search_timestamp(target, backward=True))
+    for i, packet in zip(range(first, first + 2), container.demux(stream), strict=False):
+        e = entries[i]
+        seen = (packet.pts, packet.dts, packet.pos, packet.size, packet.is_keyframe)
+        if seen != (e.timestamp, e.timestamp, e.pos, e.size, e.is_keyframe):
+            raise _NotTheDemuxer
+    last = None
+    with open(ref.path, "rb", buffering=1 << 20) as fh:
+        for start in range(first, len(entries), 256):
+            for e in entries[start : start + 256]:
+                dts, pos, size = e.timestamp, e.pos, e.size
+                if e.is_discard or pos < 0 or size <= 0 or (last is not None and dts <= last):
+                    raise _NotTheDemuxer
+                last = dts
+                if fh.tell() != pos:
+                    fh.seek(pos)
+                data = fh.read(size)
+                if len(data) != size:
+                    raise MediaError(f"{label}: {ref.path} ends inside a video packet")
+                yield dts, dts, e.is_keyframe, data
+
+
+# The ranges read before, by file state: in this process (the judge indexes every episode to
+# write its rows, then the runner reads the same ranges moments later), and on disk under the
+# cache (a rerun, a resume, each shard of a sharded run index every episode again: without it,
+# each read and hashed every byte of the input's videos). The state includes the ctime, which a
+# write or a utime() always moves and nothing sets back, so an edit (even one that restores the
+# size and mtime) is a miss: the range is read again and checked against the row's digest.
 _INDEXES: dict[tuple, RangeIndex] = {}
 _INDEXES_LOCK = threading.Lock()
 _INDEXES_MAX = 4096
@@ -221,6 +314,51 @@ def _memo_key(ref: VideoRange) -> tuple | None:
     return (str(ref.path), ref.start_s, ref.end_s, state)
 
 
+def _memo_file(key: tuple) -> Path:
+    from ..resources import cache_root
+
+    name = hashlib.sha256(json.dumps([DIGEST_SCHEME, *key]).encode("utf-8")).hexdigest()[:32]
+    return cache_root() / "reference-index" / name[:2] / f"{name}.json"
+
+
+def _stored(key: tuple) -> RangeIndex | None:
+    """The index the cache holds for ``key``; None for none, or an entry that is not whole
+    (a cache entry is written without fsync: a crash may cut it short)."""
+    try:
+        data = json.loads(_memo_file(key).read_text(encoding="utf-8"))
+        if data["key"] != json.loads(json.dumps([DIGEST_SCHEME, *key])):
+            return None
+        index = RangeIndex(
+            pts=np.array(data["pts"], dtype=np.int64),
+            keyframes=np.array(data["keyframes"], dtype=np.int64),
+            time_base=float(data["time_base"]),
+            fps=float(data["fps"]),
+            width=int(data["width"]),
+            height=int(data["height"]),
+            digest=str(data["digest"]),
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return index if index.digest.startswith("xxh3:") else None
+
+
+def _store(key: tuple, index: RangeIndex) -> None:
+    data = {
+        "key": [DIGEST_SCHEME, *key],
+        "pts": index.pts.tolist(),
+        "keyframes": index.keyframes.tolist(),
+        "time_base": index.time_base,
+        "fps": index.fps,
+        "width": index.width,
+        "height": index.height,
+        "digest": index.digest,
+    }
+    try:  # a cache: one that cannot be written costs the next run a read, nothing else
+        write_json_atomic(_memo_file(key), data, durable=False)
+    except OSError:
+        pass
+
+
 def _indexed(container, stream, ref: VideoRange, label: str) -> RangeIndex:
     """:func:`_index`, or what it gave for the same range of the file in the same state."""
     key = _memo_key(ref)
@@ -228,7 +366,11 @@ def _indexed(container, stream, ref: VideoRange, label: str) -> RangeIndex:
         found = _INDEXES.get(key) if key is not None else None
     if found is not None:
         return found
-    index = _index(container, stream, ref, label)
+    index = _stored(key) if key is not None else None
+    if index is None:
+        index = _index(container, stream, ref, label)
+        if key is not None:
+            _store(key, index)
     if key is not None:
         with _INDEXES_LOCK:
             if len(_INDEXES) >= _INDEXES_MAX:
@@ -268,8 +410,7 @@ def read_range(
     reference was made (its digest), holds no frame in the range, or does not decode.
     """
     label = name or ref.describe()
-    if num_frames < 1:
-        raise ValueError(f"{label}: num_frames must be at least 1, got {num_frames}")
+    codec.check_sampling(label, num_frames, max_side)
     container, stream = _open(ref, label, thread_type)
     with container:
         index = _indexed(container, stream, ref, label)
@@ -295,14 +436,12 @@ def read_range(
 def _decode_at_pts(container, stream, index: RangeIndex, indices, max_side, label) -> np.ndarray:
     """The frames at ``index.pts[indices]``: seek to the keyframe before each, unless the
     decoder already stands between that keyframe and the frame, then decode on to it."""
-    wanted, first_row, counts = np.unique(indices, return_index=True, return_counts=True)
-    out: np.ndarray | None = None
-    size: tuple[int, int] | None = None
+    rows = codec.SampledRows(indices, max_side)
     frames = None  # the decoder's output since the last seek
     at: int | None = None  # the pts of the last frame it gave
     keys = index.keyframes
     try:
-        for k, i in enumerate(wanted):
+        for k, i in enumerate(rows.wanted):
             target = int(index.pts[i])
             before = keys[keys <= target]
             key = int(before[-1]) if len(before) else None
@@ -324,16 +463,11 @@ def _decode_at_pts(container, stream, index: RangeIndex, indices, max_side, labe
                 )
             if frame.width * frame.height > codec.MAX_PIXELS:  # a mid-stream change of size
                 codec.check_decoded_size(label, frame.width, frame.height, 1)
-            if size is None:
-                size = codec.output_size(frame.width, frame.height, max_side)
-            arr = codec.frame_rgb(frame, size)
-            if out is None:
-                out = np.empty((len(indices), *arr.shape), dtype=np.uint8)
-            out[first_row[k] : first_row[k] + counts[k]] = arr
+            rows.put(k, frame)
     except (av.error.FFmpegError, EOFError) as exc:
         raise MediaError(f"{label}: decoding failed ({exc})") from exc
-    assert out is not None
-    return out
+    assert rows.out is not None
+    return rows.out
 
 
 def _seek_to(container, stream, target: int, key: int | None, index: RangeIndex, label: str):

@@ -59,7 +59,7 @@ def test_every_reader_names_a_damaged_config_alike(tiny_dataset, tmp_path, capsy
         ["merge", str(run), "--out", str(tmp_path / "m")],
         ["ensemble", str(run), str(run), "--out", str(tmp_path / "e")],
     ):
-        assert main(argv) == 2, argv
+        assert main(argv) == 1, argv
         assert expected in capsys.readouterr().err, argv
 
 

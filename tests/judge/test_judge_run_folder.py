@@ -45,7 +45,7 @@ def test_the_input_table_in_out_is_never_overwritten(judge_env, capsys):
     table = write_table(judge_env / "data", 3)
     before = _tree(judge_env / "data")
     code, err = _judge(capsys, str(table), "--out", str(judge_env / "data"))
-    assert code == 2 and err.count("\n") == 1, err
+    assert code == 1 and err.count("\n") == 1, err
     assert f"holds the input {table}" in err
     assert _tree(judge_env / "data") == before
     # Run beside it, the same command works, and its rerun too.
@@ -64,11 +64,11 @@ def test_a_users_file_named_like_a_judge_file_is_kept(judge_env, capsys, name):
         out.mkdir()
         (out / name).write_text("the user's own\n")
     code, err = _judge(capsys, str(table), "--out", str(judge_env / "mine"))
-    assert code == 2 and err.count("\n") == 1 and f"holds {name} but no config.json" in err, err
+    assert code == 1 and err.count("\n") == 1 and f"holds {name} but no config.json" in err, err
     capsys.readouterr()
     code = main(["judge", "--merge", str(shard), "--out", str(judge_env / "mine-merged")])
     err = capsys.readouterr().err
-    assert code == 2 and err.count("\n") == 1 and f"holds {name} but no config.json" in err, err
+    assert code == 1 and err.count("\n") == 1 and f"holds {name} but no config.json" in err, err
     for out in (judge_env / "mine", judge_env / "mine-merged"):
         assert _tree(out) == {name: b"the user's own\n"}
 
@@ -79,11 +79,11 @@ def test_a_lerobot_dataset_as_out_is_refused_before_it_is_read(judge_env, capsys
     ds = Path(shutil.copytree(_lerobot_dataset() / "policy_a", judge_env / "policy_a"))
     before = _tree(ds)
     code, err = _judge(capsys, str(ds), "--out", str(ds))
-    assert code == 2 and err.count("\n") == 1 and "is the input" in err, err
+    assert code == 1 and err.count("\n") == 1 and "is the input" in err, err
     # Another dataset's folder as --out: what it holds is not a run's.
     other = Path(shutil.copytree(ds, judge_env / "other"))
     code, err = _judge(capsys, str(ds), "--out", str(other))
-    assert code == 2 and err.count("\n") == 1 and "which no run wrote" in err, err
+    assert code == 1 and err.count("\n") == 1 and "which no run wrote" in err, err
     assert _tree(ds) == before and _tree(other) == before
 
 
@@ -98,7 +98,7 @@ def test_a_planted_temporary_link_is_never_written_through(judge_env, capsys):
     (out / ".episodes.parquet.tmp").symlink_to(victim)
     # The rerun is refused: the folder holds a file no run wrote.
     code, err = _judge(capsys, str(table), "--out", str(out))
-    assert code == 2 and ".episodes.parquet.tmp" in err and err.count("\n") == 1, err
+    assert code == 1 and ".episodes.parquet.tmp" in err and err.count("\n") == 1, err
     # And the table's writer itself never goes through a guessable name.
     rows = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
     write_episode_table(out, rows)
@@ -140,7 +140,7 @@ def test_the_rank_hint_names_judge_merge_and_shards_of_different_counts_are_refu
         assert (out / "predictions.jsonl").is_file() and not list(out.glob("shard-*"))
         halves.append(str(out))
     capsys.readouterr()
-    assert main(["judge", "--merge", *halves, "--out", str(judge_env / "m")]) == 2
+    assert main(["judge", "--merge", *halves, "--out", str(judge_env / "m")]) == 1
     err = capsys.readouterr().err
     assert "split the data differently (shard counts [2, 3])" in err, err
     assert not (judge_env / "m").exists()
@@ -156,7 +156,7 @@ def test_merge_and_ensemble_refuse_an_out_with_a_users_file_and_take_the_lock(ju
     out.mkdir()
     with RunLock(out):  # another writer holds --out: merge waits for nobody
         capsys.readouterr()
-        assert main(["judge", "--merge", str(shard), "--out", str(out)]) == 2
+        assert main(["judge", "--merge", str(shard), "--out", str(out)]) == 1
         assert "is being written by another" in capsys.readouterr().err
     assert main(["judge", "--merge", str(shard), "--out", str(out)]) == 0
     assert len(read_predictions(out)) == 2
@@ -164,7 +164,7 @@ def test_merge_and_ensemble_refuse_an_out_with_a_users_file_and_take_the_lock(ju
     notes.mkdir()
     (notes / "todo.md").write_text("mine")
     capsys.readouterr()
-    assert main(["merge", str(shard), "--out", str(notes)]) == 2
+    assert main(["merge", str(shard), "--out", str(notes)]) == 1
     err = capsys.readouterr().err
     assert "holds todo.md, which no run wrote" in err and err.count("\n") == 1, err
     assert _tree(notes) == {"todo.md": b"mine"}

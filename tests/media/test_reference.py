@@ -76,6 +76,31 @@ def test_whole_file_equals_a_plain_decode(shared):
     assert np.array_equal(sv.frames, media.sample_video(path, 32).frames)
 
 
+def test_the_packet_table_reads_what_demuxing_reads(shared, monkeypatch):
+    """Where the container's packet table stands for the demuxer (AV1: no B-frames), the range
+    is read from it and the file's bytes; H.264 with B-frames is demuxed. Either way the index,
+    digest included, is the one demuxing gives."""
+    from failbench_hf.media import reference
+
+    _, path, _ = shared
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        assert reference._table_may_apply(stream) == (stream.codec_context.name != "h264")
+    refs = [VideoRange(path)] + [
+        VideoRange(path, e * FRAMES / FPS, (e + 1) * FRAMES / FPS - 0.5 / FPS)
+        for e in range(EPISODES)
+    ]
+    monkeypatch.setattr(reference, "_INDEXES", {})  # this process's memo: read afresh
+    fast = [index_range(r) for r in refs]
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    monkeypatch.setattr(reference, "_table_may_apply", lambda stream: False)
+    demuxed = [index_range(r) for r in refs]
+    for a, b in zip(fast, demuxed, strict=True):
+        assert a.digest == b.digest
+        assert np.array_equal(a.pts, b.pts) and np.array_equal(a.keyframes, b.keyframes)
+        assert (a.fps, a.width, a.height, a.time_base) == (b.fps, b.width, b.height, b.time_base)
+
+
 def test_max_side_and_indices_without_decoding(shared):
     _, path, _ = shared
     ref = VideoRange(path, FRAMES / FPS, 2 * FRAMES / FPS - 0.5 / FPS)
@@ -132,6 +157,35 @@ def test_a_same_size_edit_changes_the_digest_and_is_refused(shared, tmp_path):
     # Another episode's range of the same file does not read that byte: still the same.
     other = VideoRange(path, 0.0, FRAMES / FPS - 0.5 / FPS)
     assert index_range(other).digest == index_range(VideoRange(source, 0.0, other.end_s)).digest
+
+
+def test_a_rerun_reads_the_index_from_the_cache_until_the_file_is_touched(
+    shared, tmp_path, monkeypatch
+):
+    """A rerun or resume (a new process: this one's memo emptied) reads a range's index from
+    the cache, not the file; a same-size, same-mtime edit moves the ctime, so it is read again
+    and its new digest refuses the old reference."""
+    from failbench_hf.media import reference
+
+    monkeypatch.setenv("FAILBENCH_CACHE", str(tmp_path / "cache"))
+    _, source, _ = shared
+    path = tmp_path / "file-000.mp4"
+    path.write_bytes(source.read_bytes())
+    ref = VideoRange(path, FRAMES / FPS, 2 * FRAMES / FPS - 0.5 / FPS)
+    made = index_range(ref)
+    assert list((tmp_path / "cache" / "reference-index").glob("*/*.json"))
+    reads = []
+    real = reference._index
+    monkeypatch.setattr(reference, "_index", lambda *a: (reads.append(a), real(*a))[1])
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    again = index_range(ref)
+    assert reads == [] and again.digest == made.digest
+    assert np.array_equal(again.pts, made.pts) and again.fps == made.fps
+    flip_a_byte_in_place(path, 1.5 * FRAMES / FPS)
+    monkeypatch.setattr(reference, "_INDEXES", {})
+    assert index_range(ref).digest != made.digest and len(reads) == 1
+    with pytest.raises(media.MediaError, match="changed since its episodes were read"):
+        read_range(VideoRange(ref.path, ref.start_s, ref.end_s, made.digest), 4)
 
 
 def test_video_native_backends_get_a_file(shared, tmp_path):

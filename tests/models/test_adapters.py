@@ -166,7 +166,7 @@ def test_remote_code_is_refused_unless_asked(family_dir, tmp_path, capsys) -> No
          "mini", "--model-args", f"model={ckpt},device=cpu", "--out", str(out), "--limit", "1",
          "--no-progress"]
     )  # fmt: skip
-    assert code == 2
+    assert code == 1
     err = capsys.readouterr().err
     assert "ships its own modelling code" in err and "trust_remote_code=true" in err
     assert "modeling_hy.HyForConditionalGeneration" in err

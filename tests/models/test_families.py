@@ -202,5 +202,5 @@ def test_a_processor_that_resamples_the_video_is_refused(family_dir, tmp_path, m
         )  # fmt: skip
 
     monkeypatch.setattr(tb.TransformersBackend, "_inputs", without_metadata)
-    assert run(case, family_dir(case.family).path, tmp_path / "run", limit=1) == 2
+    assert run(case, family_dir(case.family).path, tmp_path / "run", limit=1) == 1
     assert re.search(r"the processor kept \d+ of the 32 frames", capsys.readouterr().err)
