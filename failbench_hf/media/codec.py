@@ -536,8 +536,7 @@ def _decode_at(
 
 
 def check_sampling(label: str, num_frames: int, max_side: int | None) -> None:
-    """The arguments every sampler takes, checked: :func:`sample_video` and the reference
-    reader (:func:`failbench_hf.media.reference.read_range`)."""
+    """The arguments of every sampler (:func:`sample_video`, :func:`.reference.read_range`)."""
     if num_frames < 1:
         raise ValueError(f"{label}: num_frames must be at least 1, got {num_frames}")
     if max_side is not None and max_side < 1:

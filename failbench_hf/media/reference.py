@@ -253,9 +253,19 @@ def _table_may_apply(stream) -> bool:
     """Whether the container's packet table (MP4's sample table, as libavformat read it when
     the file was opened) may list every packet as the demuxer gives it: it counts all the
     container's frames, and the codec shows frames in decode order (no B-frames), so a
-    packet's presentation time is its decode time, the one time the table holds."""
+    packet's presentation time is its decode time, the one time the table holds.
+
+    Recent PyAV exposes the table (``VideoStream.index_entries``: 18.1 here); an older one (the
+    package asks for ``av>=14``; 15.1, which lmms-eval pins, has none) demuxes every range,
+    which gives the same packets and digest."""
     n = stream.frames
-    return n > 0 and len(stream.index_entries) == n and not stream.codec_context.has_b_frames
+    entries = getattr(stream, "index_entries", None)
+    return (
+        n > 0
+        and entries is not None
+        and len(entries) == n
+        and not stream.codec_context.has_b_frames
+    )
 
 
 def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):

@@ -85,7 +85,11 @@ def test_the_packet_table_reads_what_demuxing_reads(shared, monkeypatch):
     _, path, _ = shared
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
-        assert reference._table_may_apply(stream) == (stream.codec_context.name != "h264")
+        # PyAV 15 (lmms-eval's pin) has no packet table: it demuxes, for the same index.
+        has_table = hasattr(stream, "index_entries")
+        assert reference._table_may_apply(stream) == (
+            has_table and stream.codec_context.name != "h264"
+        )
     refs = [VideoRange(path)] + [
         VideoRange(path, e * FRAMES / FPS, (e + 1) * FRAMES / FPS - 0.5 / FPS)
         for e in range(EPISODES)
