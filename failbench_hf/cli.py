@@ -7,6 +7,7 @@ missing fails with its own message rather than breaking the others.
 
 A command returns its exit status, or raises; :func:`exit_code` is the one rule that turns what
 a command raises into a status (``EXIT_STATUS``), so that no command decides it for itself.
+:func:`run_by_the_rule` applies it, for ``failbench`` and for the scripts in ``upload_scripts/``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import argparse
 import importlib
 import pkgutil
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from . import commands as _commands
 from .usage import UsageError
@@ -52,6 +53,21 @@ def exit_code(exc: BaseException) -> int | None:
     if isinstance(exc, (OSError, ValueError)) or _defined_here(type(exc)):
         return 1
     return None
+
+
+def run_by_the_rule(prog: str, run: Callable[[], int | None]) -> int:
+    """``run()``'s exit status, or, if it raises, the status :func:`exit_code` gives the error,
+    told on stderr in one line prefixed ``prog:`` (credentials masked); an error no rule names
+    (a bug) is raised again with its traceback. ``failbench`` runs every command through it,
+    and each upload script its work after parsing its arguments."""
+    try:
+        return int(run() or 0)
+    except BaseException as exc:
+        code = exit_code(exc)
+        if code is None:
+            raise
+        print(f"{prog}: {_message(exc)}", file=sys.stderr)
+        return code
 
 
 def _defined_here(cls: type) -> bool:
@@ -93,16 +109,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     from .progress import library_bars
 
-    try:
+    def run() -> int | None:
         # --no-progress means no bar at all: the libraries' own bars too.
         with library_bars(not getattr(args, "no_progress", False)):
-            return int(args._run(args) or 0)
-    except BaseException as exc:
-        code = exit_code(exc)
-        if code is None:
-            raise
-        print(f"failbench {args.command}: {_message(exc)}", file=sys.stderr)
-        return code
+            return args._run(args)
+
+    return run_by_the_rule(f"failbench {args.command}", run)
 
 
 def _message(exc: BaseException) -> str:

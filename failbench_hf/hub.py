@@ -21,23 +21,47 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import yaml
 
 from .atomic import FolderRefused, StagedFolder
 from .resources import DEFAULT_DATASET_REPO, metric_path
+from .usage import UsageError
 
 DEFAULT_METRIC_REPO = "metric-ai-lab/failbench_ba"
 
 
 class PublishError(RuntimeError):
-    """A folder that is not ready to publish; the message says what is missing."""
+    """A folder that is not ready to publish, or a push that failed; the message says what is
+    missing or what the Hub answered."""
+
+
+class RepoIdError(PublishError, UsageError):
+    """A repo id that is not ``owner/name`` as the Hub spells it: the caller's mistake (a
+    ``--repo`` typed wrong), so a usage error (exit 2) where the id came from the command line.
+    A caller that read the id from a file says so with an error of its own."""
 
 
 #: Written into every folder :func:`stage_metric` makes; only such a folder is ever replaced.
 STAGED_MARKER = ".failbench-space"
 _PARQUET_MAGIC = b"PAR1"
+
+
+@contextmanager
+def hub_call(what: str) -> Iterator[None]:
+    """A push that fails on the Hub's side as a :class:`PublishError` saying ``what`` failed and
+    why (the exception chained). huggingface_hub raises its HTTP errors as ``OSError`` but a
+    dropped connection as the HTTP client's own error class, and a missing token as yet
+    another: one class, so a failed push is a failure (exit 1) whatever broke."""
+    try:
+        yield
+    except PublishError:
+        raise
+    except Exception as exc:
+        raise PublishError(f"{what} failed: {exc}") from exc
 
 
 def _manifest_name() -> str:
@@ -47,7 +71,7 @@ def _manifest_name() -> str:
 
 
 def validate_repo_id(repo_id: str, what: str = "--repo") -> str:
-    """``owner/name`` as the Hub spells it, or a :class:`PublishError` saying what is wrong.
+    """``owner/name`` as the Hub spells it, or a :class:`RepoIdError` saying what is wrong.
 
     Checked before the id is used anywhere (it is pasted into the Space's ``app.py``).
     """
@@ -55,11 +79,11 @@ def validate_repo_id(repo_id: str, what: str = "--repo") -> str:
     from huggingface_hub.utils import validate_repo_id as hub_validate
 
     if not isinstance(repo_id, str) or repo_id.count("/") != 1:
-        raise PublishError(f"{what} {repo_id!r}: expected owner/name, e.g. {DEFAULT_METRIC_REPO}")
+        raise RepoIdError(f"{what} {repo_id!r}: expected owner/name, e.g. {DEFAULT_METRIC_REPO}")
     try:
         hub_validate(repo_id)
     except HFValidationError as exc:
-        raise PublishError(f"{what} {repo_id!r}: not a valid Hub repo id ({exc})") from exc
+        raise RepoIdError(f"{what} {repo_id!r}: not a valid Hub repo id ({exc})") from exc
     return repo_id
 
 
@@ -199,15 +223,16 @@ def push_dataset(
     validate_repo_id(repo_id)
     files = check_dataset_folder(folder)
     api = HfApi()
-    api.create_repo(repo_id, repo_type="dataset", private=private, exist_ok=True)
-    info = api.upload_folder(
-        repo_id=repo_id,
-        repo_type="dataset",
-        folder_path=str(folder),
-        revision=revision,
-        commit_message=message,
-        allow_patterns=[f.relative_to(Path(folder)).as_posix() for f in files],
-    )
+    with hub_call(f"upload to datasets/{repo_id}"):
+        api.create_repo(repo_id, repo_type="dataset", private=private, exist_ok=True)
+        info = api.upload_folder(
+            repo_id=repo_id,
+            repo_type="dataset",
+            folder_path=str(folder),
+            revision=revision,
+            commit_message=message,
+            allow_patterns=[f.relative_to(Path(folder)).as_posix() for f in files],
+        )
     return str(info.commit_url)
 
 
@@ -224,12 +249,13 @@ def push_metric(
     with tempfile.TemporaryDirectory() as tmp:
         staged = stage_metric(staging or Path(tmp) / "failbench_ba", repo_id)
         api = HfApi()
-        api.create_repo(repo_id, repo_type="space", space_sdk="gradio", exist_ok=True)
-        info = api.upload_folder(
-            repo_id=repo_id,
-            repo_type="space",
-            folder_path=str(staged),
-            commit_message=message,
-            ignore_patterns=[STAGED_MARKER],
-        )
+        with hub_call(f"upload to spaces/{repo_id}"):
+            api.create_repo(repo_id, repo_type="space", space_sdk="gradio", exist_ok=True)
+            info = api.upload_folder(
+                repo_id=repo_id,
+                repo_type="space",
+                folder_path=str(staged),
+                commit_message=message,
+                ignore_patterns=[STAGED_MARKER],
+            )
     return str(info.commit_url)

@@ -20,7 +20,6 @@ login``): never an argument, never printed, never written into a file.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -36,6 +35,7 @@ from .results.leaderboard.reference import describe_dataset, eval_results_target
 from .results.leaderboard.submission import (
     METADATA_FILE,
     PREDICTIONS_FILE,
+    SubmissionArgumentError,
     SubmissionError,
     Validation,
 )
@@ -104,16 +104,17 @@ def submission_files(
 def check_source_url(url: str) -> str:
     """``url`` if it can be published as every entry's ``source.url``: an http(s) URL with a
     host, no user name or password (a token pasted into a URL is refused, and not echoed), no
-    whitespace; else a :class:`SubmissionError` saying which rule failed."""
+    whitespace; else a :class:`SubmissionArgumentError` saying which rule failed (``--source``
+    is typed on the command line: a usage error)."""
     if not isinstance(url, str) or not url or any(c.isspace() for c in url):
-        raise SubmissionError("--source: expected the submission's URL (no spaces)")
+        raise SubmissionArgumentError("--source: expected the submission's URL (no spaces)")
     parts = urlsplit(url)
     if parts.username is not None or parts.password is not None:
-        raise SubmissionError(
+        raise SubmissionArgumentError(
             "--source: the URL carries a user name or password; give the submission's public URL"
         )
     if parts.scheme not in ("https", "http") or not parts.hostname:
-        raise SubmissionError(
+        raise SubmissionArgumentError(
             f"--source {url[:200]!r}: expected an http(s) URL of the submission, e.g. the pull"
             " request push_submission printed"
         )
@@ -185,17 +186,12 @@ def write_dry_run(files: Mapping[str, bytes], out: str | Path, command: str) -> 
 
 def dry_run(
     files: Mapping[str, bytes], out: str | Path, command: str, destination: str, *, show: bool
-) -> int:
+) -> None:
     """A script's ``--dry-run OUT``: stage ``files`` (:func:`write_dry_run`), print each staged
-    path (and, with ``show``, each file's text: what would be sent) and where the PR would go;
-    the exit code (2 for a folder refused, said in one line)."""
-    from .atomic import FolderRefused
-
-    try:
-        staged = write_dry_run(files, out, command)
-    except FolderRefused as exc:
-        print(f"{command}: {exc}", file=sys.stderr)
-        return 2
+    path (and, with ``show``, each file's text: what would be sent) and where the PR would go.
+    A folder refused raises :class:`~failbench_hf.atomic.FolderRefused` (a failure by
+    :func:`failbench_hf.cli.exit_code`)."""
+    staged = write_dry_run(files, out, command)
     for path in staged:
         print(path)
     if show:
@@ -213,17 +209,23 @@ def open_pull_request(
     title: str,
     description: str,
 ) -> str:
-    """One commit adding ``files`` on a new PR branch of ``repo``; returns the PR's URL."""
+    """One commit adding ``files`` on a new PR branch of ``repo``; returns the PR's URL. A PR
+    the Hub does not open (network, auth, a missing repo) is a
+    :class:`~failbench_hf.hub.PublishError` naming the repo and the Hub's answer."""
     from huggingface_hub import CommitOperationAdd, HfApi
+
+    from .hub import hub_call
 
     api = HfApi()  # token: HF_TOKEN or the saved login, resolved by huggingface_hub itself
     operations = [CommitOperationAdd(path_in_repo=p, path_or_fileobj=b) for p, b in files.items()]
-    info: Any = api.create_commit(
-        repo_id=repo,
-        repo_type=repo_type,
-        operations=operations,
-        commit_message=title,
-        commit_description=description,
-        create_pr=True,
-    )
+    where = repo if repo_type == "model" else f"{repo_type}s/{repo}"
+    with hub_call(f"pull request on {where}"):
+        info: Any = api.create_commit(
+            repo_id=repo,
+            repo_type=repo_type,
+            operations=operations,
+            commit_message=title,
+            commit_description=description,
+            create_pr=True,
+        )
     return str(info.pr_url or info.commit_url)

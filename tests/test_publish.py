@@ -53,7 +53,7 @@ def test_stage_only_replaces_only_a_folder_it_staged(tmp_path):
     mine.mkdir()
     (mine / "thesis.tex").write_text("years of work")
     proc = _script("push_metric.py", "--stage-only", str(mine))
-    assert proc.returncode == 2 and "not a Space folder staged by push_metric" in proc.stderr
+    assert proc.returncode == 1 and "not a Space folder staged by push_metric" in proc.stderr
     assert (mine / "thesis.tex").read_text() == "years of work"
     # A staged folder is recognised by its marker and replaced whole; a file added to it is
     # never deleted (the restage is refused, naming it).
@@ -61,7 +61,7 @@ def test_stage_only_replaces_only_a_folder_it_staged(tmp_path):
     assert _script("push_metric.py", "--stage-only", str(staged)).returncode == 0
     (staged / "leftover.txt").write_text("x")
     proc = _script("push_metric.py", "--stage-only", str(staged), "--repo", "a/b")
-    assert proc.returncode == 2 and "did not write (leftover.txt)" in proc.stderr
+    assert proc.returncode == 1 and "did not write (leftover.txt)" in proc.stderr
     (staged / "leftover.txt").unlink()
     assert _script("push_metric.py", "--stage-only", str(staged), "--repo", "a/b").returncode == 0
     assert (staged / STAGED_MARKER).is_file()
@@ -76,6 +76,7 @@ def test_stage_only_replaces_only_a_folder_it_staged(tmp_path):
     "bad", ['x/y"); import os; os.system("id")  #', "no-slash", "a/b/c", "a/b\nc", "a/ b"]
 )
 def test_repo_is_validated_before_anything_is_staged(tmp_path, bad):
+    # A --repo that is no repo id is the command line's mistake: usage (2).
     proc = _script("push_metric.py", "--stage-only", str(tmp_path / "s"), "--repo", bad)
     assert proc.returncode == 2 and "--repo" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "s").exists()
@@ -109,7 +110,7 @@ def test_card_without_front_matter_is_a_clear_error(built, tmp_path):
     card = ds / "README.md"
     card.write_text("# FailBench\n\nno header here\n")
     proc = _script("push_dataset.py", str(ds), "--dry-run")
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert f"{card}: no YAML front matter" in proc.stderr
     card.write_text("---\nconfigs: [\n---\nbody\n")
     with pytest.raises(PublishError, match="not valid YAML"):
@@ -136,7 +137,7 @@ def test_symlinked_or_fake_shards_are_refused(built, tmp_path):
     shard.unlink()
     shard.symlink_to(secret)
     proc = _script("push_dataset.py", str(ds), "--dry-run")
-    assert proc.returncode == 2 and "is a symlink" in proc.stderr
+    assert proc.returncode == 1 and "is a symlink" in proc.stderr
     shard.unlink()
     shard.write_text("not parquet at all")
     with pytest.raises(PublishError, match="is not a parquet file"):
@@ -340,7 +341,7 @@ def test_an_os_error_is_a_message_not_a_traceback(tmp_path, script, args):
         cwd=tmp_path,
         env={**os.environ, "PYTHONPATH": str(REPO)},
     )
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == 1, proc.stderr
     assert proc.stderr.startswith(script.removesuffix(".py") + ": ")
     assert "Traceback" not in proc.stderr
 
@@ -440,7 +441,7 @@ def test_a_fixture_build_says_so_in_its_manifest_and_card(fixture_build):
 
 def test_push_dataset_refuses_a_fixture_build_to_the_benchmark_repo(fixture_build):
     proc = _script("push_dataset.py", str(fixture_build), "--dry-run")
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "--allow-fixture-build" in proc.stderr
     other = _script("push_dataset.py", str(fixture_build), "--dry-run", "--repo", "me/scratch")
     assert other.returncode == 0, other.stderr

@@ -14,6 +14,10 @@ a pinned commit is named in ``.eval_results``), and for an invalid one.
 ``--dry-run OUT`` stages the file at its repo path under OUT, prints where it would go and the
 YAML it would send, and uploads nothing. The token comes from the environment (``HF_TOKEN``)
 or ``hf auth login``; it is never taken on the command line, printed or written.
+
+Exit status as ``failbench``'s (``failbench --help``): 2 for a command line that is wrong (a
+``--source`` that is not a public http(s) URL), 1 for a submission refused, a dry-run folder
+refused or a pull request the Hub did not open.
 """
 
 from __future__ import annotations
@@ -40,39 +44,30 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from failbench_hf.eval.join import JoinError
+    from failbench_hf.cli import run_by_the_rule
+
+    return run_by_the_rule("push_model_results", lambda: _push(args))
+
+
+def _push(args: argparse.Namespace) -> int:
     from failbench_hf.named_datasets import register
-    from failbench_hf.pull_requests import (
-        dry_run,
-        model_results_files,
-        open_pull_request,
-    )
-    from failbench_hf.results.leaderboard.submission import SubmissionError
+    from failbench_hf.pull_requests import dry_run, model_results_files, open_pull_request
 
     register()  # --dataset mini (and a submission made on it), as the failbench command
-    try:
-        model, files = model_results_files(Path(args.folder), args.dataset, args.source)
-    except (FileNotFoundError, JoinError, SubmissionError) as exc:
-        print(f"push_model_results: {exc}", file=sys.stderr)
-        return 2
+    model, files = model_results_files(Path(args.folder), args.dataset, args.source)
     if args.dry_run:
-        return dry_run(
-            files, args.dry_run, "push_model_results", f"{model} (a model repo)", show=True
-        )
-    try:
-        url = open_pull_request(
-            files,
-            model,
-            repo_type="model",
-            title="Add FailBench eval results",
-            description=(
-                f"FailBench scores of this model, from the leaderboard submission {args.source}"
-                " (scored by upload_scripts/push_model_results.py against the dataset's labels)."
-            ),
-        )
-    except Exception as exc:  # network / auth errors: the message, never the token
-        print(f"push_model_results: pull request on {model} failed: {exc}", file=sys.stderr)
-        return 1
+        dry_run(files, args.dry_run, "push_model_results", f"{model} (a model repo)", show=True)
+        return 0
+    url = open_pull_request(
+        files,
+        model,
+        repo_type="model",
+        title="Add FailBench eval results",
+        description=(
+            f"FailBench scores of this model, from the leaderboard submission {args.source}"
+            " (scored by upload_scripts/push_model_results.py against the dataset's labels)."
+        ),
+    )
     print(url)
     return 0
 

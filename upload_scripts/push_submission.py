@@ -15,6 +15,10 @@ command this one prints) opens the model repo's PR with those scores, linked to 
 The files are built by ``failbench_hf.pull_requests``. The token comes
 from the environment (``HF_TOKEN``) or ``hf auth login``; it is never taken on the command
 line, printed or written.
+
+Exit status as ``failbench``'s (``failbench --help``): 2 for a command line that is wrong (a
+malformed ``--repo``), 1 for a submission refused, a dry-run folder refused or a pull request
+the Hub did not open.
 """
 
 from __future__ import annotations
@@ -45,36 +49,31 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
 
-    from failbench_hf.eval.join import JoinError
-    from failbench_hf.named_datasets import register
-    from failbench_hf.pull_requests import (
-        dry_run,
-        open_pull_request,
-        submission_files,
-    )
-    from failbench_hf.results.leaderboard.submission import SubmissionError
+    from failbench_hf.cli import run_by_the_rule
 
+    return run_by_the_rule("push_submission", lambda: _push(args))
+
+
+def _push(args: argparse.Namespace) -> int:
+    from failbench_hf.hub import validate_repo_id
+    from failbench_hf.named_datasets import register
+    from failbench_hf.pull_requests import dry_run, open_pull_request, submission_files
+
+    validate_repo_id(args.repo)
     register()  # --dataset mini (and a submission made on it), as the failbench command
     folder = Path(args.folder)
-    try:
-        files = submission_files(folder, args.dataset, allow_test_dataset=args.allow_test_dataset)
-    except (FileNotFoundError, JoinError, SubmissionError) as exc:
-        print(f"push_submission: {exc}", file=sys.stderr)
-        return 2
+    files = submission_files(folder, args.dataset, allow_test_dataset=args.allow_test_dataset)
     if args.dry_run:
-        return dry_run(files, args.dry_run, "push_submission", f"datasets/{args.repo}", show=False)
+        dry_run(files, args.dry_run, "push_submission", f"datasets/{args.repo}", show=False)
+        return 0
     model = next(p for p in files if p.startswith("submissions/")).split("/")[1]
-    try:
-        url = open_pull_request(
-            files,
-            args.repo,
-            repo_type="dataset",
-            title=f"Add FailBench submission {model}",
-            description="FailBench leaderboard submission (failbench submit / validate).",
-        )
-    except Exception as exc:  # network / auth errors: the message, never the token
-        print(f"push_submission: upload to datasets/{args.repo} failed: {exc}", file=sys.stderr)
-        return 1
+    url = open_pull_request(
+        files,
+        args.repo,
+        repo_type="dataset",
+        title=f"Add FailBench submission {model}",
+        description="FailBench leaderboard submission (failbench submit / validate).",
+    )
     print(url)
     if any(p.startswith("eval_results/") for p in files):
         # The model page's scores link back to this PR (the model repo's own .eval_results/).

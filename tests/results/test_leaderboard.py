@@ -240,7 +240,7 @@ def test_push_submission_dry_run_writes_exactly_what_the_pr_would_add(
     dry = tmp_path / "dry"
     # Scored on mini, not a Hub dataset: refused unless asked for (its scores would be
     # published as the benchmark's).
-    assert push.main([str(folder), "--dry-run", str(dry)]) == 2
+    assert push.main([str(folder), "--dry-run", str(dry)]) == 1
     assert "scored on mini (sha256-content:" in capsys.readouterr().err and not dry.exists()
     assert push.main([str(folder), "--dry-run", str(dry), "--allow-test-dataset"]) == 0
     written = {str(p.relative_to(dry)): p.read_bytes() for p in dry.rglob("*")
@@ -284,7 +284,7 @@ def test_push_submission_dry_run_writes_exactly_what_the_pr_would_add(
 def test_push_submission_refuses_an_invalid_submission(subs, tmp_path, capsys):
     folder = sub_copy(subs, tmp_path)
     (folder / "metadata.yaml").write_text("model: [unclosed\n")
-    assert _push_module().main([str(folder), "--dry-run", str(tmp_path / "dry")]) == 2
+    assert _push_module().main([str(folder), "--dry-run", str(tmp_path / "dry")]) == 1
     assert "nothing uploaded" in capsys.readouterr().err and not (tmp_path / "dry").exists()
 
 

@@ -136,11 +136,11 @@ def test_the_model_repo_pr_is_refused_for_a_score_not_on_the_hub(submission, tmp
         env = _env(hub, tmp_path / "hf")
         url = f"{hub.endpoint}/datasets/org/results/discussions/1"
         proc = _script("push_model_results.py", str(submission), "--source", url, env=env)
-        assert proc.returncode == 2 and "Traceback" not in proc.stderr
+        assert proc.returncode == 1 and "Traceback" not in proc.stderr
         assert "scored on mini" in proc.stderr and f"nothing to open on {MODEL}" in proc.stderr
         # The leaderboard PR's script says the same of mini (the scripts know --dataset mini).
         board = _script("push_submission.py", str(submission), "--dry-run", "x", env=env)
-        assert board.returncode == 2 and "scored on mini (sha256-content:" in board.stderr
+        assert board.returncode == 1 and "scored on mini (sha256-content:" in board.stderr
         assert hub.requests == []
 
 
@@ -167,6 +167,7 @@ def test_a_token_in_the_source_url_is_refused_before_anything_is_read(submission
         env = _env(hub, tmp_path / "hf")
         source = f"https://user:{TOKEN}@huggingface.co/datasets/o/r/discussions/1"
         proc = _script("push_model_results.py", str(submission), "--source", source, env=env)
+        # --source is typed on the command line: a usage error (2), like a malformed --repo.
         assert proc.returncode == 2 and "user name or password" in proc.stderr
         assert TOKEN not in proc.stderr + proc.stdout and hub.requests == []
 
