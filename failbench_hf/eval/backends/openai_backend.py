@@ -22,7 +22,9 @@ from __future__ import annotations
 import json
 import logging
 import os
-from collections.abc import Coroutine, Mapping
+import re
+import secrets
+from collections.abc import Coroutine, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit, urlunsplit
@@ -33,6 +35,7 @@ from .common import (
     as_int,
     check_base_url,
     data_url,
+    data_url_bytes,
     encode_image,
     iter_messages,
     mask_url_credentials,
@@ -41,17 +44,7 @@ from .common import (
     reject_beams,
     request_error,
 )
-from .retry import (
-    BACKOFF_BASE_S,
-    BACKOFF_MAX_S,
-    MAX_RETRIES,
-    MAX_RETRY_AFTER_S,
-    ApiBackend,
-    ErrorInfo,
-    MalformedResponse,
-    Reply,
-    parse_retry_after,
-)
+from .retry import ApiBackend, ErrorInfo, MalformedResponse, Reply, parse_retry_after
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +95,7 @@ def to_openai_messages(
     image_detail: str | None = None,
     send_video_as: str = "frames",
     video_url_scheme: str = "data",
+    media: list[bytes] | None = None,
 ) -> list[dict[str, Any]]:
     """The request's messages as OpenAI chat-completions messages (a pure function).
 
@@ -109,11 +103,17 @@ def to_openai_messages(
     part per frame (``send_video_as="frames"``), or one ``video_url`` part pointing at its
     ``.mp4`` (``"video_url"``), as a ``data:`` URL or a ``file://`` URL (``video_url_scheme``;
     ``file`` needs a server on the same machine started with ``--allowed-local-media-path``).
+    With ``media``, each image's data URL is appended to it as bytes and the part holds a slot
+    in its place, for :func:`encode_body` to splice in.
     """
 
     def image_part(image: Any) -> dict[str, Any]:
         payload, mime = encode_image(image, image_format, jpeg_quality)
-        url: dict[str, Any] = {"url": data_url(payload, mime)}
+        if media is None:
+            url: dict[str, Any] = {"url": data_url(payload, mime)}
+        else:
+            media.append(data_url_bytes(payload, mime))
+            url = {"url": _slot(len(media) - 1)}
         if image_detail:
             url["detail"] = image_detail
         return {"type": "image_url", "image_url": url}
@@ -168,10 +168,9 @@ class OpenAIBackend(ApiBackend):
     * ``api_key_env`` (``OPENAI_API_KEY``): the environment variable holding the key. If it is
       unset and ``base_url`` is given, the placeholder ``EMPTY`` is sent (what local vLLM or
       SGLang servers expect); without ``base_url`` a missing key is an error.
-    * ``concurrency`` (8): requests in flight at once; also the runner's batch size.
-    * ``max_retries`` (5), ``backoff_base_s`` (1.0), ``backoff_max_s`` (60),
-      ``max_retry_after_s`` (300): the retry policy (:class:`.retry.RetryPolicy`).
-    * ``timeout_s`` (300): per-attempt time limit; a time out is retried.
+    * ``concurrency``, ``max_retries``, ``backoff_base_s``, ``backoff_max_s``,
+      ``max_retry_after_s``, ``timeout_s``: the keys of every API backend
+      (:class:`.retry.ApiBackend`).
     * ``image_format`` (``jpeg``) / ``jpeg_quality`` (90): how images are encoded.
     * ``image_detail`` (unset): OpenAI's ``detail`` (``low``/``high``/``auto``), e.g. ``low`` for
       RoboFAC's official evaluation.
@@ -194,12 +193,6 @@ class OpenAIBackend(ApiBackend):
         model: str,
         base_url: str | None = None,
         api_key_env: str = "OPENAI_API_KEY",
-        concurrency: int | str = 8,
-        max_retries: int | str = MAX_RETRIES,
-        backoff_base_s: float | str = BACKOFF_BASE_S,
-        backoff_max_s: float | str = BACKOFF_MAX_S,
-        max_retry_after_s: float | str = MAX_RETRY_AFTER_S,
-        timeout_s: float | str = 300.0,
         image_format: str = "jpeg",
         jpeg_quality: int | str = 90,
         image_detail: str | None = None,
@@ -209,6 +202,7 @@ class OpenAIBackend(ApiBackend):
         max_tokens_param: str = "max_tokens",
         reasoning_effort: str | None = None,
         extra_body: Mapping[str, Any] | str | None = None,
+        **calls: Any,
     ) -> None:
         from .registry import require
 
@@ -218,9 +212,7 @@ class OpenAIBackend(ApiBackend):
         self.model = str(model)
         self.base_url = check_base_url(base_url, "openai")
         self.api_key_env = str(api_key_env)
-        self._configure_calls(
-            concurrency, max_retries, backoff_base_s, backoff_max_s, max_retry_after_s, timeout_s
-        )
+        super().__init__(**calls)
         self.image_format = as_choice("image_format", image_format, ("jpeg", "png"))
         self.jpeg_quality = as_int("jpeg_quality", jpeg_quality)
         self.image_detail = (
@@ -268,8 +260,18 @@ class OpenAIBackend(ApiBackend):
 
     # -- requests ---------------------------------------------------------------------------
 
-    def _prepare(self, request: ModelRequest) -> dict[str, Any]:
-        """The chat-completions body: messages, decoding settings and extra fields."""
+    def _prepare(self, request: ModelRequest) -> bytes:
+        """The request body as the bytes every attempt posts (:func:`encode_body`)."""
+        media: list[bytes] = []
+        body = self._body(request, media)
+        try:
+            return encode_body(body, media)
+        except (TypeError, ValueError) as exc:  # a NaN setting, a YAML date in extra_body
+            raise request_error(request, f"the request body is not valid JSON: {exc}") from None
+
+    def _body(self, request: ModelRequest, media: list[bytes] | None = None) -> dict[str, Any]:
+        """The chat-completions body: messages, decoding settings and extra fields (images as
+        slots of ``media`` when it is given, :func:`to_openai_messages`)."""
         generation = normalize_generation(request)
         reject_beams(request, generation, "openai")
         messages = to_openai_messages(
@@ -279,6 +281,7 @@ class OpenAIBackend(ApiBackend):
             image_detail=self.image_detail,
             send_video_as=self.send_video_as,
             video_url_scheme=self.video_url_scheme,
+            media=media,
         )
         body: dict[str, Any] = {"model": self.model, "messages": messages}
         extra = dict(self.extra_body)
@@ -327,14 +330,16 @@ class OpenAIBackend(ApiBackend):
             return ErrorInfo(False, f"{type(exc).__name__}: {exc}")
         return None
 
-    async def _send(self, prepared: dict[str, Any]) -> Any:
-        # The body is final (built in a worker thread before its slot freed, :meth:`_prepare`),
-        # so it is posted as it is: ``chat.completions.create`` would first walk every part of
-        # it again against its typed schema, on the event loop, after the slot freed (~30 ms a
-        # request with 32 frames, serial across the loop's calls; issue 19 measured each round
-        # starting ~70 ms late). For our plain JSON bodies that walk changes nothing (tested).
+    async def _send(self, prepared: bytes) -> Any:
+        # The body is final bytes (serialised once, in a worker thread, before its slot freed:
+        # :meth:`_prepare`), so it is posted as it is. ``chat.completions.create`` would first
+        # walk every part of it again against its typed schema, on the event loop, after the
+        # slot freed (~30 ms a request with 32 frames, serial across the loop's calls; issue 19
+        # measured each round starting ~70 ms late); ``post(body=...)`` would still serialise
+        # it again on the loop at every attempt (issue 27). The client's default Content-Type
+        # is JSON; the bytes are the ones it would write (tested).
         response = await self._client.post(
-            "/chat/completions", cast_to=self._completion, body=prepared
+            "/chat/completions", cast_to=self._completion, content=prepared
         )
         if not getattr(response, "choices", None):
             raise MalformedResponse("the server returned no choices")
@@ -398,6 +403,33 @@ class OpenAIBackend(ApiBackend):
         # The models list is the one route every OpenAI-compatible server (vLLM, SGLang) has.
         auth = f' -H "Authorization: Bearer ${self.api_key_env}"' if self.base_url is None else ""
         return f"curl{auth} {url}/models"
+
+
+def encode_body(body: Mapping[str, Any], media: Sequence[bytes] = ()) -> bytes:
+    """``body`` as JSON bytes, spelled as the openai client writes a JSON body (UTF-8, no
+    ASCII escapes, no spaces, NaN refused), so posting these bytes sends what ``body=`` would.
+
+    ``media``: the data URLs whose slots (:func:`_slot`) the body holds, spliced into the
+    serialised body as they are. A data URL is ASCII that JSON writes unescaped, so the bytes
+    are the same as serialising the body with the URLs in place, without the encoder scanning
+    every base64 character and the copies of each URL as a str (issue 27: about a third of the
+    JPEG encoding's own cost).
+    """
+    text = json.dumps(body, ensure_ascii=False, separators=(",", ":"), allow_nan=False).encode()
+    if not media:
+        return text
+    return _SLOT.sub(lambda m: b'"' + media[int(m[1])] + b'"', text)
+
+
+#: A slot's mark: a NUL (which JSON escapes, so no literal text can spell the escaped form by
+#: accident) and a token drawn per process.
+_TOKEN = secrets.token_hex(8)
+_SLOT = re.compile(rb'"\\u0000' + _TOKEN.encode() + rb'-([0-9]+)\\u0000"')
+
+
+def _slot(k: int) -> str:
+    """The placeholder string of ``media[k]`` in a body (:func:`encode_body`)."""
+    return f"\x00{_TOKEN}-{k}\x00"
 
 
 def redact_mapping(value: Any, secrets: list[str | None]) -> Any:
