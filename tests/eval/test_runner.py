@@ -367,13 +367,20 @@ def test_parse_shard():
 
 
 def test_an_error_still_records_the_answers_already_in_flight():
+    import threading
     from types import SimpleNamespace
 
     from failbench_hf.eval.schedule import drive
 
+    # "a" fails only once "b" is on a pool thread: a batch no thread had started is cancelled
+    # unsent (nothing paid), so without this the test would race the pool's thread start.
+    b_started = threading.Event()
+
     def generate(requests):
         if requests == ["a"]:
+            assert b_started.wait(60), "batch b never started"
             raise RuntimeError("the backend broke")
+        b_started.set()
         return [f"answer {r}" for r in requests]
 
     handled = []
