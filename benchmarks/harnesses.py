@@ -27,7 +27,7 @@ A harness that is not installed is skipped with a line saying so. The machine ma
 read the medians, and the min-max spread says how noisy a row was.
 
 Run: ``python benchmarks/harnesses.py`` (``--reps N``, ``--help``; ``--quick``: the first 2
-samples, lm-eval at batch 1 and 2, no warm-up). Nothing is downloaded.
+samples, lm-eval at batch 1 only, no warm-up). Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -178,12 +178,14 @@ def main() -> None:
         "--lm-eval-batch", type=int, default=8, help="the extra lm-eval batch size (0: none)"
     )
     parser.add_argument("--keep", default=None, metavar="DIR", help="work folder to keep")
-    add_quick(parser, "2 samples, lm-eval batch 2, no warm-up")
+    add_quick(parser, "2 samples, lm-eval at batch 1 only, no warm-up")
     args = parser.parse_args()
     # Every harness is given the same --limit: the first samples of the mini dataset.
     limit = ["--limit", "2"] if args.quick else []
     if args.quick:
-        args.reps, args.lm_eval_batch = 1, 2
+        # One run per harness: the extra lm-eval batch is the same code path at another size,
+        # and each harness run costs a process start with torch (the CI harness step's longest).
+        args.reps, args.lm_eval_batch = 1, 0
 
     from failbench_hf.builder.mini import ensure_mini_dataset
     from tests.harness.common import include_dir
