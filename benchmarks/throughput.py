@@ -242,9 +242,9 @@ a = json.loads(sys.argv[1])
 task = load_task("failbench")
 if a["frames"]:
     task = dataclasses.replace(task, frames_per_view=a["frames"])
-def cpu():
-    r = resource.getrusage(resource.RUSAGE_SELF)  # every thread of the process
-    return r.ru_utime + r.ru_stime
+def cpu():  # every thread of the process, and its preparation workers once they are joined
+    return sum(r.ru_utime + r.ru_stime for r in map(resource.getrusage,
+               (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)))
 before = cpu()
 s = run_eval(RunOptions(task=task, detector="openai-generic", out=Path(a["out"]),
     dataset=a["dataset"], model_args={"model": "m", "base_url": a["base_url"], "max_retries": 3,

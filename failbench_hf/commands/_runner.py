@@ -69,6 +69,15 @@ def add_run_arguments(parser: argparse.ArgumentParser, items: str = "samples") -
         metavar="N",
         help=f"threads decoding media ahead of the model (default {workers})",
     )
+    parser.add_argument(
+        "--prepare-processes",
+        type=int,
+        default=None,
+        metavar="N",
+        help="worker processes preparing the samples (decode and image encoding) of an API"
+        " backend that sends frames as images; 0: on threads (default: one a core for a run"
+        " of 64 samples or more, where the platform can fork)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bars")
 
 
@@ -89,6 +98,7 @@ def run_options(args: argparse.Namespace, **given: Any) -> Any:
         prefetch_depth=args.prefetch,
         prefetch_workers=max(1, args.prefetch_workers),
         prefetch_mb=args.prefetch_mb if args.prefetch_mb and args.prefetch_mb > 0 else None,
+        prepare_processes=args.prepare_processes,
         progress=not args.no_progress,
         **given,
     )

@@ -46,6 +46,7 @@ from .predictions import (
     read_answers,
     read_predictions,
 )
+from .prepare_pool import ProcessPreparer, broken, worker_count
 from .runconfig import RunConfig, record_backend, run_config, write_config
 from .rundir import (
     FailureLog,
@@ -111,6 +112,9 @@ class RunOptions:
     prefetch_workers: int = 2
     #: Decoded media the prefetch window may hold, in MiB (None: bounded by count only).
     prefetch_mb: float | None = 1024
+    #: Worker processes preparing the samples of a backend that encodes its images itself
+    #: (:mod:`.prepare_pool`); 0: threads; None: one a core for a run of many samples.
+    prepare_processes: int | None = None
     progress: bool = True
     print_table: bool = True
     backend_factory: Callable[[DetectorConfig, int | None], Backend] | None = None
@@ -273,7 +277,10 @@ def _execute(plan: RunPlan) -> RunSummary:
     store: PredictionStore | None = None
     started: Any = None
     window = _Window(plan.opts)
+    workers: ProcessPreparer | None = None
     try:
+        # Forked first: before the folder is locked and before any thread of the run starts.
+        workers = _fork_workers(plan)
         with RunFolder(out) as folder:
             # -- checks: nothing is written until they all pass ---------------------------
             new_config = check_config(out, plan.config)
@@ -284,7 +291,7 @@ def _execute(plan: RunPlan) -> RunSummary:
                 _start_localizers(plan, helper_backends)
                 # The first samples are prepared while the model loads (imports, weights): the
                 # checks above have passed, and nothing prepared is reported before _evaluate.
-                started = _start_early(plan, pending, window)
+                started = None if workers else _start_early(plan, pending, window)
                 backend = (opts.backend_factory or make_backend)(plan.detector, opts.concurrency)
                 # Duck-typed backends (a backend_factory's) need not have the hook.
                 size_threads = getattr(backend, "size_threads", None)
@@ -302,7 +309,7 @@ def _execute(plan: RunPlan) -> RunSummary:
                 if backend is not None:
                     record_backend(out, backend)
                 store = PredictionStore(out / PREDICTIONS_FILE)
-                _evaluate(plan, backend, store, pending, summary, window, started)
+                _evaluate(plan, backend, store, pending, summary, window, started, workers)
                 started = None
                 store.close()
                 _write_results(plan, summary)
@@ -326,6 +333,8 @@ def _execute(plan: RunPlan) -> RunSummary:
         if started is not None:
             with contextlib.suppress(Exception):
                 started.close()
+        if workers is not None:
+            workers.shutdown()
         if store is not None:
             with contextlib.suppress(OSError):
                 store.close()
@@ -333,6 +342,19 @@ def _execute(plan: RunPlan) -> RunSummary:
             with contextlib.suppress(Exception):
                 b.close()
     return summary
+
+
+def _fork_workers(plan: RunPlan) -> ProcessPreparer | None:
+    """The worker processes that prepare this run's samples (:mod:`.prepare_pool`), or None
+    for threads: for a backend that may encode its images itself, with no input transform (its
+    localizer is a model call of this process), and many samples (or as many as asked)."""
+    opts = plan.opts
+    if plan.solver.transforms or plan.localizers or opts.backend_factory is not None:
+        return None
+    if not getattr(backend_class(plan.detector.backend), "encodes_images", False):
+        return None
+    n = worker_count(opts.prepare_processes, len(plan.selected))
+    return ProcessPreparer(plan.solver, plan.data.dataset, n) if n else None
 
 
 def _count_saved(plan: RunPlan, out: Path, summary: RunSummary) -> None:
@@ -433,10 +455,13 @@ def _evaluate(
     summary: RunSummary,
     window: _Window,
     started: Any = None,
+    workers: ProcessPreparer | None = None,
 ) -> None:
     """Ask ``backend`` for every pending sample; answers go to ``store``, failures to the
     failure log (:class:`.rundir.FailureLog`) and ``summary``. ``started``: the prefetch of
-    ``pending`` begun while the backend loaded (:func:`_start_early`)."""
+    ``pending`` begun while the backend loaded (:func:`_start_early`); ``workers``: the
+    processes that prepare the samples instead, if the backend sends images in one encoding
+    (:attr:`.backends.base.Backend.wire_image`)."""
     opts = plan.opts
     # Opened (and so emptied) even with nothing to ask: the old failures are retried now.
     with FailureLog(summary.out, plan.secrets) as log:
@@ -448,10 +473,16 @@ def _evaluate(
             opts.progress, summary.n_selected, summary.n_done_before, plan.task, plan.detector
         )
         outcomes = _Outcomes(plan, store, log, summary, bar)
+        pixels = bool(getattr(backend, "reads_pixels", True))
+        wire = getattr(backend, "wire_image", None)
+        submit = None
+        if workers is not None and pixels and wire is not None:
+            workers.pixels, workers.wire = pixels, tuple(wire)
+            submit = workers.submit
         try:
             drive(
                 pending,
-                _preparer(plan, bool(getattr(backend, "reads_pixels", True))),
+                _preparer(plan, pixels),
                 backend.generate,
                 outcomes.batch_done,
                 outcomes.prepare_failed,
@@ -461,6 +492,7 @@ def _evaluate(
                 depth=window.depth(),
                 max_bytes=window.max_bytes,
                 started=started,
+                submit=submit,
             )
         finally:
             bar.close()
@@ -520,6 +552,9 @@ class _Outcomes:
 
     def prepare_failed(self, i: int, err: BaseException) -> None:
         """A sample whose media (or prompt) could not be prepared: a failure, never asked."""
+        stop = broken(err)
+        if stop is not None:  # its worker died: no fault of the sample's, and the next would
+            raise stop from err
         data = self.plan.data
         sid = data.sample_ids[i]
         message = str(err) if isinstance(err, MediaError) else repr(err)

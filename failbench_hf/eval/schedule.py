@@ -11,12 +11,14 @@ knows of run folders or datasets: the runner passes its own ``prepare``, ``gener
 from __future__ import annotations
 
 import contextlib
+import functools
 import threading
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
+from .backends.common import EncodedImage
 from .solver import PreparedSample
 
 
@@ -28,8 +30,11 @@ def prefetch(
     depth: int | Callable[[], int] = 8,
     max_bytes: int | None = None,
     size_of: Callable[[Any], int] | None = None,
+    submit: Callable[[Any], Future] | None = None,
 ) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
-    """``(item, result, error)`` for each item, in order, prepared by a thread pool.
+    """``(item, result, error)`` for each item, in order, prepared by a thread pool (or by
+    ``submit``, which starts an item's preparation elsewhere and returns its future: the
+    runner's worker processes, :mod:`.prepare_pool`).
 
     The window of items being prepared or waiting to be consumed is bounded by ``depth`` items
     and, with ``max_bytes`` and ``size_of`` (bytes a result holds), by bytes: a new item starts
@@ -42,7 +47,10 @@ def prefetch(
     """
     window_size = depth if callable(depth) else (lambda: depth)
     workers = max(1, workers)
-    pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="prefetch")
+    pool = None
+    if submit is None:
+        pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="prefetch")
+        submit = functools.partial(pool.submit, prepare)
     window: deque[tuple[Any, Future]] = deque()
     sizes: dict[int, int] = {}  # id(future) -> bytes of its result
     largest: int | None = None
@@ -75,16 +83,21 @@ def prefetch(
         for item in items:
             while full():
                 it, fut = window.popleft()
+                settled = _settle(it, fut)
+                # Measured once it is done: a result taken before it finished must still
+                # count, or the budget never learns a size and one item runs at a time.
+                size(fut)
                 sizes.pop(id(fut), None)
-                yield _settle(it, fut)
-            window.append((item, pool.submit(prepare, item)))
+                yield settled
+            window.append((item, submit(item)))
         while window:
             it, fut = window.popleft()
             yield _settle(it, fut)
     finally:
         for _, fut in window:
             fut.cancel()
-        pool.shutdown(wait=True, cancel_futures=True)
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
 
 class _Started(Iterator[Any]):
@@ -136,12 +149,13 @@ def start_prefetch(
     workers: int,
     depth: Callable[[], int],
     max_bytes: int | None = None,
+    submit: Callable[[Any], Future] | None = None,
 ) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
     """:func:`prefetch` as :func:`drive` runs it, started now: its pool begins preparing the
     first items while the caller loads the model. Nothing it finds is reported before
     :func:`drive` consumes it (pass it as ``started``), so errors arrive where they always did;
     ``close()`` it if the run stops before that."""
-    return _Started(_prepared(items, prepare, workers, depth, max_bytes))
+    return _Started(_prepared(items, prepare, workers, depth, max_bytes, submit))
 
 
 def _prepared(
@@ -150,17 +164,20 @@ def _prepared(
     workers: int,
     depth: int | Callable[[], int],
     max_bytes: int | None,
+    submit: Callable[[Any], Future] | None = None,
 ) -> Iterator[tuple[Any, Any | None, BaseException | None]]:
     """The prefetch :func:`drive` consumes: bounded by bytes when ``max_bytes`` is given."""
     size_of = request_nbytes if max_bytes is not None else None
     return prefetch(
-        items, prepare, workers=workers, depth=depth, max_bytes=max_bytes, size_of=size_of
-    )
+        items, prepare, workers=workers, depth=depth, max_bytes=max_bytes, size_of=size_of,
+        submit=submit,
+    )  # fmt: skip
 
 
 def request_nbytes(prep: Any) -> int:
     """Decoded bytes a prepared sample holds: its images and video frames (width x height x
-    bands each), which is what prefetch memory is made of."""
+    bands each), which is what prefetch memory is made of; an image encoded ahead
+    (:class:`.backends.common.EncodedImage`) counts its encoded bytes."""
     total = 0
     request = getattr(prep, "request", None)
     for message in getattr(request, "messages", None) or []:
@@ -172,7 +189,9 @@ def request_nbytes(prep: Any) -> int:
                 [part.get("image")] if part.get("type") == "image" else part.get("frames") or []
             )
             for im in images:
-                if im is not None and hasattr(im, "size"):
+                if isinstance(im, EncodedImage):
+                    total += len(im.data) + len(im.data_url or b"")
+                elif im is not None and hasattr(im, "size"):
                     w, h = im.size
                     total += w * h * len(im.getbands())
     return total
@@ -208,13 +227,15 @@ def drive(
     depth: int,
     max_bytes: int | None = None,
     started: Iterator[tuple[Any, Any | None, BaseException | None]] | None = None,
+    submit: Callable[[Any], Future] | None = None,
 ) -> None:
     """Prefetch -> batches of ``batch_size`` -> ``generate`` (``concurrency`` batches in
     flight) -> ``handle`` in submission order, on the calling thread (so records are appended
     by one thread only). An exception from ``generate`` or ``handle`` (or Ctrl-C) stops
     everything; the batches still in flight then finish (the pool waits for them anyway) and
     the answers they got are handled before the error propagates, so no paid-for answer is
-    lost. ``started`` is the same prefetch begun earlier (:func:`start_prefetch`)."""
+    lost. ``started`` is the same prefetch begun earlier (:func:`start_prefetch`); ``submit``
+    prepares items elsewhere (:func:`prefetch`)."""
     with ThreadPoolExecutor(concurrency, thread_name_prefix="generate") as pool:
         inflight: deque[tuple[list[PreparedSample], Future]] = deque()
 
@@ -226,7 +247,7 @@ def drive(
             inflight.popleft()
             handle(done, results)
 
-        def submit(batch: list[PreparedSample]) -> None:
+        def send(batch: list[PreparedSample]) -> None:
             # The batch is listed before it is handed to the pool, with a future of our own
             # that the pool's thread fills: Ctrl-C landing inside ``pool.submit`` (it starts
             # threads) must not lose a batch that is already on its way to the model.
@@ -240,7 +261,7 @@ def drive(
             batch: list[PreparedSample] = []
             # closing(): an error while handling results stops the decoding pool at once
             # rather than whenever the generator is garbage-collected.
-            stream = started or _prepared(items, prepare, workers, depth, max_bytes)
+            stream = started or _prepared(items, prepare, workers, depth, max_bytes, submit)
             with contextlib.closing(stream):
                 for item, prep, err in stream:
                     if err is not None:
@@ -248,10 +269,10 @@ def drive(
                         continue
                     batch.append(prep)
                     if len(batch) >= batch_size:
-                        submit(batch)
+                        send(batch)
                         batch = []
             if batch:
-                submit(batch)
+                send(batch)
             while inflight:
                 handle_oldest()
         except BaseException:

@@ -234,6 +234,33 @@ def test_prefetch_is_bounded_by_bytes():
     assert peak <= 1000  # two 400-byte results fit in 1000 bytes; a third never started
 
 
+def test_prefetch_prepares_on_every_worker_once_a_size_is_known():
+    """The budget learns the size of each result it hands out: one taken before it finished
+    left the budget without a size, and the prefetch ran one item at a time for good (issue
+    24's long episodes, issue 27's full build)."""
+    lock = threading.Lock()
+    running, peak = 0, 0
+
+    def prepare(i):
+        nonlocal running, peak
+        with lock:
+            running += 1
+            peak = max(peak, running)
+        time.sleep(0.03)
+        with lock:
+            running -= 1
+        return bytearray(100)
+
+    got = [
+        i
+        for i, _v, _e in prefetch(
+            range(12), prepare, workers=3, depth=6, max_bytes=10_000, size_of=len
+        )
+    ]
+    assert got == list(range(12))
+    assert peak == 3
+
+
 def test_a_sample_larger_than_the_budget_still_goes_through_alone():
     got = [
         i for i, v, e in prefetch(range(5), lambda i: bytearray(5000), max_bytes=10, size_of=len)

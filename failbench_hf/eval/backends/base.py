@@ -75,6 +75,16 @@ class Backend(ABC):
     #: not (a baseline) gets requests without video frames, so the runner skips decoding them;
     #: everything recorded stays the same (:meth:`failbench_hf.eval.solver.Solver.prepare`).
     reads_pixels: bool = True
+    #: Whether the backend's instances may send their images in one fixed encoding
+    #: (:attr:`wire_image`): the runner then prepares its samples in worker processes, which
+    #: encode the images too (:mod:`failbench_hf.eval.prepare_pool`). A class attribute, so the
+    #: runner can start the workers before the backend is built.
+    encodes_images: bool = False
+    #: How this backend encodes every image it sends, as ``(format, quality, data_url)``
+    #: (``("jpeg", 90, True)``: JPEG at quality 90 in ``data:`` URLs), or None when it sends
+    #: images some other way (pixels to a local model, a video file). Images may then arrive
+    #: already encoded so (:class:`.common.EncodedImage`); the bytes are the ones it would make.
+    wire_image: tuple[str, int, bool] | None = None
 
     @abstractmethod
     def generate(self, requests: Sequence[ModelRequest]) -> list[ModelResult]:

@@ -59,13 +59,49 @@ def request_error(request: ModelRequest, what: str) -> ValueError:
 
 
 @dataclass(frozen=True)
+class EncodedImage:
+    """An image already in the form a backend sends it (:attr:`.base.Backend.wire_image`):
+    the encoded file, its MIME type, how it was encoded, and the decoded size it stands for.
+    The runner encodes a wire backend's images ahead of it, in its worker processes
+    (:mod:`failbench_hf.eval.prepare_pool`), with :func:`encode_image` itself, so the bytes
+    are the ones the backend would have made; ``data_url`` is their ``data:`` URL when the
+    backend sends one (:func:`image_data_url`)."""
+
+    data: bytes
+    mime: str
+    format: str
+    quality: int
+    size: tuple[int, int]
+    bands: int = 3
+    data_url: bytes | None = None
+
+    @classmethod
+    def of(
+        cls, image: Image.Image, fmt: str, quality: int, *, with_url: bool = False
+    ) -> EncodedImage:
+        data, mime = encode_image(image, fmt, quality)
+        url = data_url_bytes(data, mime) if with_url else None
+        return cls(data, mime, fmt.lower(), int(quality), image.size, len(image.getbands()), url)
+
+    def image(self) -> Image.Image:
+        """The decoded image (for a backend that asks for another encoding)."""
+        image = Image.open(io.BytesIO(self.data))
+        image.load()
+        return image
+
+
+#: What an image part may hold: a PIL image, or one encoded ahead for a wire backend.
+AnyImage = Image.Image | EncodedImage
+
+
+@dataclass(frozen=True)
 class Part:
     """One checked content part of one message."""
 
     kind: str  # "text" | "image" | "video"
     text: str | None = None
-    image: Image.Image | None = None
-    frames: tuple[Image.Image, ...] = ()
+    image: AnyImage | None = None
+    frames: tuple[AnyImage, ...] = ()
     fps: float | None = None
     path: str | None = None
     # Where the sampled frames sit in the decoded clip (see base.py), for real timestamps.
@@ -117,14 +153,14 @@ def _check_part(request: ModelRequest, where: str, raw: Any) -> Part:
         return Part("text", text=raw["text"])
     if kind == "image":
         image = raw.get("image")
-        if not isinstance(image, Image.Image):
+        if not isinstance(image, AnyImage):
             raise request_error(
                 request, f"{where}: image part needs a PIL image, got {type(image).__name__}"
             )
         return Part("image", image=image)
     if kind == "video":
         frames = raw.get("frames") or []
-        bad = [i for i, f in enumerate(frames) if not isinstance(f, Image.Image)]
+        bad = [i for i, f in enumerate(frames) if not isinstance(f, AnyImage)]
         if bad:
             raise request_error(request, f"{where}: video frames {bad[:5]} are not PIL images")
         path = raw.get("path")
@@ -150,9 +186,16 @@ def _check_part(request: ModelRequest, where: str, raw: Any) -> Part:
     raise request_error(request, f"{where} has unknown type {kind!r} (text, image or video)")
 
 
-def encode_image(image: Image.Image, fmt: str = "jpeg", quality: int = 90) -> tuple[bytes, str]:
-    """Encode a PIL image; returns ``(bytes, mime type)``. ``fmt`` is ``jpeg`` or ``png``."""
+def encode_image(image: AnyImage, fmt: str = "jpeg", quality: int = 90) -> tuple[bytes, str]:
+    """Encode a PIL image; returns ``(bytes, mime type)``. ``fmt`` is ``jpeg`` or ``png``.
+
+    An :class:`EncodedImage` made with the same format and quality is returned as it is (the
+    bytes this function made for it ahead); one made otherwise is decoded and encoded again."""
     fmt = fmt.lower()
+    if isinstance(image, EncodedImage):
+        if image.format == fmt and (fmt == "png" or image.quality == int(quality)):
+            return image.data, image.mime
+        image = image.image()
     buffer = io.BytesIO()
     if fmt in ("jpeg", "jpg"):
         # JPEG has no alpha or palette; RGB is what every VLM was trained on anyway. A frame
@@ -179,6 +222,15 @@ def data_url(payload: bytes, mime: str) -> str:
 def data_url_bytes(payload: bytes, mime: str) -> bytes:
     """:func:`data_url` as ASCII bytes, for a body spliced together without a str copy."""
     return b"data:%s;base64,%s" % (mime.encode("ascii"), base64.b64encode(payload))
+
+
+def image_data_url(image: AnyImage, fmt: str = "jpeg", quality: int = 90) -> bytes:
+    """The ``data:`` URL of ``image`` encoded as ``fmt`` (:func:`encode_image`), as ASCII
+    bytes: the one an :class:`EncodedImage` carries when it was made for this encoding."""
+    if isinstance(image, EncodedImage) and image.data_url is not None:
+        if image.format == fmt.lower() and (image.format == "png" or image.quality == quality):
+            return image.data_url
+    return data_url_bytes(*encode_image(image, fmt, quality))
 
 
 def normalize_generation(request: ModelRequest) -> dict[str, Any]:

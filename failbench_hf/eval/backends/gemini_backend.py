@@ -137,6 +137,8 @@ class GeminiBackend(ApiBackend):
     ``output_tokens`` counts answer plus thought tokens (both are generated and billed).
     """
 
+    encodes_images = True
+
     def __init__(
         self,
         model: str,
@@ -164,6 +166,8 @@ class GeminiBackend(ApiBackend):
         self.image_format = as_choice("image_format", image_format, ("jpeg", "png"))
         self.jpeg_quality = as_int("jpeg_quality", jpeg_quality)
         self.send_video_as = as_choice("send_video_as", send_video_as, ("frames", "inline_video"))
+        if self.send_video_as == "frames":  # images as bytes (the client base64s them itself)
+            self.wire_image = (self.image_format, self.jpeg_quality, False)
         self.thinking_budget = (
             as_int("thinking_budget", thinking_budget) if thinking_budget is not None else None
         )

@@ -35,8 +35,7 @@ from .common import (
     as_int,
     check_base_url,
     data_url,
-    data_url_bytes,
-    encode_image,
+    image_data_url,
     iter_messages,
     mask_url_credentials,
     normalize_generation,
@@ -108,11 +107,11 @@ def to_openai_messages(
     """
 
     def image_part(image: Any) -> dict[str, Any]:
-        payload, mime = encode_image(image, image_format, jpeg_quality)
+        encoded = image_data_url(image, image_format, jpeg_quality)
         if media is None:
-            url: dict[str, Any] = {"url": data_url(payload, mime)}
+            url: dict[str, Any] = {"url": encoded.decode("ascii")}
         else:
-            media.append(data_url_bytes(payload, mime))
+            media.append(encoded)
             url = {"url": _slot(len(media) - 1)}
         if image_detail:
             url["detail"] = image_detail
@@ -188,6 +187,8 @@ class OpenAIBackend(ApiBackend):
     (vLLM and SGLang read them). ``latency_s`` is the successful attempt's wall time.
     """
 
+    encodes_images = True
+
     def __init__(
         self,
         model: str,
@@ -230,6 +231,10 @@ class OpenAIBackend(ApiBackend):
         )
         self.reasoning_effort = reasoning_effort
         self.extra_body = parse_mapping("extra_body", extra_body)
+        # Frames travel as images in data: URLs; a video_url server gets the file instead,
+        # and its frames, unsent, need no encoding ahead.
+        if self.send_video_as == "frames":
+            self.wire_image = (self.image_format, self.jpeg_quality, True)
 
         key = os.environ.get(self.api_key_env)
         if not key:

@@ -1,0 +1,283 @@
+"""Samples prepared in worker processes (issue 27): the same bytes posted, the same records, and a
+run that stops cleanly whatever happens to the runner or to a worker.
+
+The server is a real OpenAI-compatible endpoint on loopback that logs each body it receives;
+the runs are ``run_eval`` in this process (bodies and records compared with a threads run) and
+real ``failbench eval`` processes (SIGKILL, Ctrl-C, a worker killed by the OS).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import pytest
+from rowfactory import make_row, standard_rows, write_rows
+
+from failbench_hf.eval.predictions import read_predictions
+from failbench_hf.eval.prepare_pool import fork_available
+from failbench_hf.eval.runner import RunOptions, run_eval
+
+REPO = Path(__file__).resolve().parents[2]
+pytestmark = [
+    pytest.mark.timeout(240),
+    pytest.mark.skipif(not fork_available(), reason="worker processes are forked (Linux)"),
+]
+
+
+class Server:
+    """Answers "Answer: success" after ``delay`` s; keeps every body (bytes) it was sent, and
+    calls ``on_request(n)`` before answering the n-th request."""
+
+    def __init__(self, delay: float = 0.0, on_request=None) -> None:
+        self.bodies: list[bytes] = []
+        self.lock = threading.Lock()
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            protocol_version = "HTTP/1.1"
+
+            def do_POST(self):  # noqa: N802 - http.server API
+                body = self.rfile.read(int(self.headers["Content-Length"]))
+                with outer.lock:
+                    outer.bodies.append(body)
+                    n = len(outer.bodies)
+                if on_request is not None:
+                    on_request(n)
+                time.sleep(delay)
+                raw = json.dumps({
+                    "id": "c", "object": "chat.completion", "created": 0, "model": "m",
+                    "choices": [{"index": 0, "finish_reason": "stop",
+                                 "message": {"role": "assistant", "content": "Answer: success"}}],
+                    "usage": {"prompt_tokens": 3, "completion_tokens": 2, "total_tokens": 5},
+                }).encode()  # fmt: skip
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(raw)))
+                self.end_headers()
+                self.wfile.write(raw)
+
+            def log_message(self, *args):
+                pass
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.httpd.daemon_threads = True
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+        self.base_url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+
+    def asked(self) -> list[str]:
+        """The instruction of each request received (one per sample)."""
+        return [_instruction(b) for b in self.bodies]
+
+    def close(self) -> None:
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+def _instruction(body: bytes) -> str:
+    """What identifies a sample in a request body: its text parts."""
+    parts = json.loads(body)["messages"][-1]["content"]
+    return "|".join(p["text"] for p in parts if p.get("type") == "text")
+
+
+def _records(out: Path) -> list[dict]:
+    recs = [json.loads(x) for x in (out / "predictions.jsonl").read_text().splitlines()]
+    for r in recs:
+        r.pop("latency_s")  # wall time: the one field any two runs differ in
+    return sorted(recs, key=lambda r: r["sample_id"])
+
+
+def _failures(out: Path) -> list[tuple[str, str, str]]:
+    rows = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()]
+    return sorted((f["sample_id"], f["stage"], f["error"]) for f in rows)
+
+
+@pytest.fixture
+def rows_with_a_bad_clip():
+    rows = standard_rows()
+    bad = make_row("simplerenv", "corrupt", 1)
+    bad["videos"][0] = {"bytes": bad["videos"][0]["bytes"][:200], "path": "corrupt.mp4"}
+    return [*rows, bad]
+
+
+def test_workers_post_the_bytes_threads_post_and_record_the_same(
+    tmp_path, monkeypatch, rows_with_a_bad_clip
+):
+    monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    ds = write_rows(tmp_path / "ds", rows_with_a_bad_clip)
+    posted: dict[str, list[bytes]] = {}
+    for mode, n in (("threads", 0), ("processes", 2)):
+        server = Server()
+        try:
+            opts = RunOptions(
+                task="failbench", detector="openai-generic", out=tmp_path / mode,
+                dataset=str(ds), progress=False, print_table=False, concurrency=3,
+                prepare_processes=n,
+                model_args={"model": "m", "base_url": server.base_url, "max_retries": 0},
+            )  # fmt: skip
+            summary = run_eval(opts)
+        finally:
+            server.close()
+        assert (summary.n_new, summary.n_failed) == (len(rows_with_a_bad_clip) - 1, 1), mode
+        posted[mode] = sorted(server.bodies)
+    # Byte for byte the same requests (JPEG bytes included), records and failure messages.
+    assert posted["processes"] == posted["threads"]
+    assert b"data:image/jpeg;base64," in posted["threads"][0]
+    assert _records(tmp_path / "processes") == _records(tmp_path / "threads")
+    assert _failures(tmp_path / "processes") == _failures(tmp_path / "threads")
+    assert "simplerenv/corrupt" in _failures(tmp_path / "threads")[0][0]
+    results = [json.loads((tmp_path / m / "results.json").read_text()) for m in posted]
+    assert results[0] == results[1]
+
+
+def test_a_backend_that_sends_no_images_keeps_threads(tmp_path, monkeypatch):
+    """A baseline sends no images: no worker is forked, even when asked for."""
+    import failbench_hf.eval.runner as runner
+
+    forked = []
+    real = runner.ProcessPreparer
+
+    def counting(*a, **k):
+        forked.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(runner, "ProcessPreparer", counting)
+    ds = write_rows(tmp_path / "ds", standard_rows())
+    run_eval(RunOptions(
+        task="failbench", detector="always-failure", out=tmp_path / "baseline",
+        dataset=str(ds), progress=False, print_table=False, prepare_processes=2,
+    ))  # fmt: skip
+    assert forked == []
+
+
+def _cli(dataset: Path, out: Path, base_url: str, *extra: str) -> list[str]:
+    return [
+        sys.executable, "-m", "failbench_hf.cli", "eval", "--task", "failbench",
+        "--detector", "openai-generic", "--model-args", f"model=m,base_url={base_url},max_retries=0",
+        "--concurrency", "2", "--dataset", str(dataset), "--out", str(out), "--no-progress",
+        "--prepare-processes", "2", *extra,
+    ]  # fmt: skip
+
+
+def _env(tmp_path: Path) -> dict[str, str]:
+    env = {**os.environ, "PYTHONPATH": str(REPO), "FAILBENCH_CACHE": str(tmp_path / "cache"),
+           "HF_DATASETS_CACHE": str(tmp_path / "hf")}  # fmt: skip
+    env.pop("OPENAI_API_KEY", None)
+    return env
+
+
+def _children(pid: int) -> set[int]:
+    found: set[int] = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split() if (task / "children").exists() else []
+        found.update(int(x) for x in text)
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for(predicate, what: str, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def _lines(path: Path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def test_sigkill_of_the_runner_ends_its_workers_and_the_rerun_finishes(medium_dataset, tmp_path):
+    out, env = tmp_path / "run", _env(tmp_path)
+    server = Server(delay=0.3)
+    try:
+        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 3 or proc.poll() is not None,
+                  "three answers")  # fmt: skip
+        workers = _children(proc.pid)
+        assert len(workers) >= 2, (workers, proc.poll())
+        proc.kill()
+        proc.wait()
+        # Orphaned, the workers see their task queue close and exit.
+        _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 30)
+        done = {r.sample_id for r in read_predictions(out)}
+        assert 3 <= len(done) < 16
+        first = len(server.bodies)
+        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
+                               capture_output=True, text=True)  # fmt: skip
+        assert rerun.returncode == 0, rerun.stderr
+        asked_again = server.asked()[first:]
+        assert len(asked_again) == 16 - len(done)  # finished samples never asked again
+        assert len(read_predictions(out)) == 16
+    finally:
+        server.close()
+
+
+def test_ctrl_c_stops_the_workers_quietly_and_the_rerun_finishes(medium_dataset, tmp_path):
+    out, env = tmp_path / "run", _env(tmp_path)
+    server = Server(delay=0.3)
+    try:
+        # Its own session, so the signal goes to its group, as a terminal's Ctrl-C does.
+        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True)  # fmt: skip
+        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 2 or proc.poll() is not None,
+                  "two answers")  # fmt: skip
+        workers = _children(proc.pid)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err
+        assert "Traceback" not in err.decode()  # no worker reports the signal
+        assert not any(_alive(w) for w in workers)
+        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
+                               capture_output=True, text=True)  # fmt: skip
+        assert rerun.returncode == 0, rerun.stderr
+        assert len(read_predictions(out)) == 16
+    finally:
+        server.close()
+
+
+def test_a_worker_killed_by_the_os_stops_the_run_with_what_is_saved(medium_dataset, tmp_path):
+    out, env = tmp_path / "run", _env(tmp_path)
+    runner: list[subprocess.Popen] = []
+
+    def kill_a_worker(n: int) -> None:
+        if n == 3:  # as the OOM killer would
+            os.kill(min(_children(runner[0].pid)), signal.SIGKILL)
+
+    server = Server(delay=0.2, on_request=kill_a_worker)
+    try:
+        runner.append(subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
+                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE))  # fmt: skip
+        _, err = runner[0].communicate(timeout=120)
+        assert runner[0].returncode not in (0, None)
+        assert "a media preparation worker process died" in err.decode(), err.decode()
+        assert "Traceback" not in err.decode()
+        saved = {r.sample_id for r in read_predictions(out)}
+        # Nothing about the samples themselves was recorded as a failure.
+        fails = (out / "failures.jsonl").read_text() if (out / "failures.jsonl").exists() else ""
+        assert "died" not in fails
+        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
+                               capture_output=True, text=True)  # fmt: skip
+        assert rerun.returncode == 0, rerun.stderr
+        assert len(read_predictions(out)) == 16 and saved <= {
+            r.sample_id for r in read_predictions(out)
+        }
+    finally:
+        server.close()
