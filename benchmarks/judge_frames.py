@@ -11,7 +11,10 @@ the load average is printed):
 
 * **floor**: plain PyAV, seeking to and decoding the frames the protocol samples (32 evenly
   spaced per episode, ``linspace(0, n - 1, 32)`` rounded, at the episode's own timestamps) and
-  converting them to RGB; written here without the package;
+  converting them to RGB; written here without the package; the ratios are to this row;
+* **floor, one decoder thread**: the same with ``thread_count = 1``, as the judge reads ranges
+  (after each seek a threaded decoder fills its pipeline again, decoding frames nobody keeps):
+  what tuning the plain read alone gains, for comparison;
 * **judge, pixel-free**: ``failbench judge`` with the ``random`` detector (reads no pixels);
 * **judge, pixels**: ``failbench judge`` with a backend that reads pixels and answers at once
   (the request is built from the decoded frames, as for a model);
@@ -70,7 +73,7 @@ def _cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def floor(ds: Path) -> tuple[float, float]:
+def floor(ds: Path, one_thread: bool = False) -> tuple[float, float]:
     """Seek to and decode the protocol's frames with PyAV alone; returns (wall, CPU) seconds."""
     import av
     import numpy as np
@@ -90,6 +93,8 @@ def floor(ds: Path) -> tuple[float, float]:
         wanted = np.round(np.linspace(0, row["length"] - 1, PER_VIEW)).astype(int)
         with av.open(str(path)) as container:
             stream = container.streams.video[0]
+            if one_thread:
+                stream.codec_context.thread_count = 1
             tb = float(stream.time_base)
             for i in np.unique(wanted):
                 target = round((t0 + i / info["fps"]) / tb)
@@ -153,8 +158,8 @@ def _child(args: argparse.Namespace) -> None:
     if args.tree:
         sys.path.insert(0, args.tree)
     ds = Path(args.dataset)
-    if args.side == "floor":
-        seconds, cpu = floor(ds)
+    if args.side in ("floor", "floor1"):
+        seconds, cpu = floor(ds, one_thread=args.side == "floor1")
     else:
         seconds, cpu = judge_run(ds, Path(args.out), pixels=args.side == "pixels")
     print(json.dumps({"seconds": seconds, "cpu": cpu}))
@@ -205,7 +210,7 @@ def _table(shape: dict, reps: int, rows: list, times: dict) -> list[str]:
         f"{shape['name']}: {shape['episodes']} episodes x {shape['frames']} frames,"
         f" {shape['width']}x{shape['height']}, AV1 GOP 2, one shared file; {n} frames read;"
         f" {reps} round(s)",
-        f"{'row':<24} {'wall s':>7} {'min-max':>11} {'x floor':>8}"
+        f"{'row':<26} {'wall s':>7} {'min-max':>11} {'x floor':>8}"
         f" {'CPU s':>7} {'min-max':>11} {'x floor':>8}",
     ]
     for name, _, _ in rows:
@@ -214,7 +219,7 @@ def _table(shape: dict, reps: int, rows: list, times: dict) -> list[str]:
             ts = [t[k] for t in times[name]]
             med = statistics.median(ts)
             cells.append(f"{med:7.2f} {min(ts):5.2f}-{max(ts):<5.2f} {med / base[k]:8.2f}")
-        lines.append(f"{name:<24} {' '.join(cells)}")
+        lines.append(f"{name:<26} {' '.join(cells)}")
     ratio = max(
         statistics.median(t[0] for t in times[k]) for k in ("judge, pixel-free", "judge, pixels")
     )
@@ -229,7 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--old", help="a tree (folder or git revision) to run the judge rows of")
     parser.add_argument("--shape", choices=sorted(SHAPES), help="one shape only (default both)")
-    parser.add_argument("--side", choices=["floor", "free", "pixels"], help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--side", choices=["floor", "floor1", "free", "pixels"], help=argparse.SUPPRESS
+    )
     parser.add_argument("--dataset", help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
     parser.add_argument("--tree", help=argparse.SUPPRESS)
@@ -246,8 +253,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average at start: {os.getloadavg()} (a shared machine: compare rows of one run)")
     with tempfile.TemporaryDirectory(prefix="judge-frames-") as tmp:
         scratch = Path(tmp)
-        rows = [("floor", "floor", ROOT), ("judge, pixel-free", "free", ROOT),
-                ("judge, pixels", "pixels", ROOT)]  # fmt: skip
+        rows = [("floor", "floor", ROOT), ("floor, one decoder thread", "floor1", ROOT),
+                ("judge, pixel-free", "free", ROOT), ("judge, pixels", "pixels", ROOT)]  # fmt: skip
         if args.old:
             old = _old_tree(args.old, scratch)
             rows += [("old judge, pixel-free", "free", old), ("old judge, pixels", "pixels", old)]

@@ -53,7 +53,7 @@ import av
 import numpy as np
 import xxhash
 
-from ..atomic import write_bytes_atomic, write_json_atomic
+from ..atomic import write_bytes_atomic
 from . import codec
 from .codec import SampledVideo
 from .files import MediaError, VideoSource, safe_key
@@ -289,6 +289,7 @@ def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):
         if seen != (e.timestamp, e.timestamp, e.pos, e.size, e.is_keyframe):
             raise _NotTheDemuxer
     last = None
+    at = -1  # where the file stands: packets usually follow each other, so no seek is needed
     with open(ref.path, "rb", buffering=1 << 20) as fh:
         for start in range(first, len(entries), 256):
             for e in entries[start : start + 256]:
@@ -296,9 +297,10 @@ def _table_packets(container, stream, ref: VideoRange, tb: float, label: str):
                 if e.is_discard or pos < 0 or size <= 0 or (last is not None and dts <= last):
                     raise _NotTheDemuxer
                 last = dts
-                if fh.tell() != pos:
+                if at != pos:
                     fh.seek(pos)
                 data = fh.read(size)
+                at = pos + len(data)
                 if len(data) != size:
                     raise MediaError(f"{label}: {ref.path} ends inside a video packet")
                 yield dts, dts, e.is_keyframe, data
@@ -363,8 +365,12 @@ def _store(key: tuple, index: RangeIndex) -> None:
         "height": index.height,
         "digest": index.digest,
     }
-    try:  # a cache: one that cannot be written costs the next run a read, nothing else
-        write_json_atomic(_memo_file(key), data, durable=False)
+    # Compact (json's C encoder; an indented dump of a long episode's timestamps ran the pure
+    # Python one: a fifth of indexing it). A cache: one that cannot be written costs the next
+    # run a read, nothing else.
+    text = json.dumps(data, separators=(",", ":")).encode("utf-8")
+    try:
+        write_bytes_atomic(_memo_file(key), text, durable=False)
     except OSError:
         pass
 
@@ -422,6 +428,12 @@ def read_range(
     label = name or ref.describe()
     codec.check_sampling(label, num_frames, max_side)
     container, stream = _open(ref, label, thread_type)
+    if thread_type is None:
+        # One decoder thread: every kept frame follows a seek, after which a threaded decoder
+        # (frame threads; libdav1d's own) fills its pipeline again, decoding frames nobody
+        # keeps. The prefetch reads several ranges at once instead. Issue 24's long episodes:
+        # 0.25 s and 0.25 s of CPU against 0.33 s and 0.41 s with the default threads.
+        stream.codec_context.thread_count = 1
     with container:
         index = _indexed(container, stream, ref, label)
         if ref.digest is not None and index.digest != ref.digest:
