@@ -27,7 +27,8 @@ measured 0.92-0.93 for the old code and asks 0.95 or better.
 plain process first decodes the same frames with PyAV and JPEG-encodes and base64s them with
 Pillow (the floor, its process CPU); then the runner of the old tree (``--old DIR``) and of
 this one run against the same server, interleaved, each reporting its own process CPU (every
-thread, ``getrusage``) for ``run_eval``. Cases: the mini dataset at C = 8, L = 1 s (today's
+thread, and the worker processes that prepare its samples: ``getrusage`` of the process and of
+its joined children) for ``run_eval``. Cases: the mini dataset at C = 8, L = 1 s (today's
 hosted-API case); the 2,197-row fixture build (``failbench fixtures --scale full`` +
 ``failbench build``, or ``--full-dataset DIR``) at C = 64, L = 0.5 s (a local vLLM server);
 and 64 rows of 640x480 clips from the fixtures' own writer at C = 8, L = 1 s (a real frame
@@ -483,7 +484,8 @@ def cases(args: argparse.Namespace) -> None:
               f" | {cpu / floor['cpu']:.2f} | {same} |")  # fmt: skip
     print()
     print("efficiency = ideal (ceil(n / C) x L) / first arrival -> last answer; CPU = the eval")
-    print("process's (every thread, run_eval only); floor = the same frames decoded (PyAV),")
+    print("process's (every thread, and its preparation workers; run_eval only); floor = the")
+    print("same frames decoded (PyAV),")
     print("JPEG-encoded and base64-ed (Pillow) in one plain process. Issue 27 asks, for the full")
     print("build at C=64: efficiency >= 0.8 and CPU / floor <= 1.5.")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -18,9 +18,10 @@ re-run the caller's ``__main__`` (which a spawned worker does: an unguarded scri
 again in each). They are forked before the run folder is locked and before the run starts any
 thread (the backend's event loop, the prefetch, the predictions' group commit), so no worker
 holds the run's lock or a lock another thread held. Workers ignore Ctrl-C (the runner stops
-them when it stops), and exit when the runner's end of their task queue closes, as it does when
-the runner is killed. A worker that dies mid-run (the OS killed it) stops the run with what is
-saved (:class:`PoolBroken`); the same command resumes.
+them when it stops) and end with the runner however it ends, a SIGKILL included
+(:func:`_end_with`). A worker that dies mid-run (the OS killed it) stops the run with what is
+saved (:class:`PoolBroken`); the same command resumes. ``--prepare-processes 0`` keeps the
+threads.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class PoolBroken(RunError):
 
 
 def fork_available() -> bool:
+    """Whether worker processes can be forked here (Linux; not Windows)."""
     return "fork" in multiprocessing.get_all_start_methods()
 
 

@@ -12,8 +12,10 @@ A run reads top to bottom as plan, then execute (:func:`run_eval`):
    must match its config and its records must match the dataset; finished samples (already in
    ``predictions.jsonl``) are skipped and never requested again. Only then are the backends
    started and files written.
-3. Media is prepared ahead of the model in a bounded prefetch and requests go to the backend in
-   batches, ``concurrency`` batches in flight (:mod:`.schedule`). Each answer is parsed and
+3. Media is prepared ahead of the model in a bounded prefetch (on threads, or for a backend
+   that sends its images in one encoding, in forked worker processes that encode them too:
+   :mod:`.prepare_pool`) and requests go to the backend in batches, ``concurrency`` batches in
+   flight (:mod:`.schedule`). Each answer is parsed and
    appended as one record; a :class:`RequestFailure` goes to ``failures.jsonl`` instead
    (:func:`_evaluate`).
 4. ``results.json`` and a table are written from every finished sample

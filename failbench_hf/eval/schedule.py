@@ -1,7 +1,8 @@
 """The scheduler: media prepared ahead of the model in a bounded prefetch, requests in batches.
 
-:func:`prefetch` prepares items on a thread pool with a window bounded by count and by the
-decoded bytes waiting (:func:`request_nbytes`), so memory stays flat whatever the dataset size;
+:func:`prefetch` prepares items on a thread pool (or hands each to the runner's worker
+processes, :mod:`.prepare_pool`) with a window bounded by count and by the bytes waiting
+(:func:`request_nbytes`), so memory stays flat whatever the dataset size;
 :func:`drive` cuts the prepared stream into batches, keeps ``concurrency`` of them in flight
 and hands each batch's results back on the calling thread, in submission order. Nothing here
 knows of run folders or datasets: the runner passes its own ``prepare``, ``generate`` and
