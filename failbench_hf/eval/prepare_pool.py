@@ -29,7 +29,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
@@ -65,13 +65,20 @@ def worker_count(requested: int | None, n_samples: int) -> int:
 # The worker's state, set once when it is forked (inherited, never pickled).
 _SOLVER: Solver | None = None
 _DATASET: Any = None
+_THREAD: ThreadPoolExecutor | None = None
 
 
 def _start_worker(solver: Solver, dataset: Any, runner: int) -> None:
-    global _SOLVER, _DATASET
+    global _SOLVER, _DATASET, _THREAD
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the runner stops its workers itself
     _end_with(runner)
     _SOLVER, _DATASET = solver, dataset
+    # Samples are prepared on a thread born in the worker. The forked thread carries the
+    # runner's thread-locals, and PyAV keeps one frame converter a thread (its swscale
+    # context and that context's slice threads, which fork does not copy): a runner that had
+    # converted a frame on that thread before (a notebook's earlier run, a thumbnail) left its
+    # workers waiting forever on threads that no longer exist (tested).
+    _THREAD = ThreadPoolExecutor(max_workers=1, thread_name_prefix="prepare")
 
 
 def _end_with(runner: int) -> None:
@@ -106,8 +113,14 @@ def _ready() -> int:
 
 
 def _prepare(i: int, pixels: bool, wire: tuple[str, int, bool]) -> PreparedSample:
-    """Row ``i`` prepared (in a worker), its images encoded as ``wire`` says."""
-    assert _SOLVER is not None, "not a preparation worker"
+    """Row ``i`` prepared (in a worker, on its own thread), its images encoded as ``wire``
+    says."""
+    assert _THREAD is not None, "not a preparation worker"
+    return _THREAD.submit(_prepare_here, i, pixels, wire).result()
+
+
+def _prepare_here(i: int, pixels: bool, wire: tuple[str, int, bool]) -> PreparedSample:
+    assert _SOLVER is not None
     prep = _SOLVER.prepare(_DATASET[i], pixels=pixels)
     encode_ahead(prep, wire)
     return prep

@@ -1,7 +1,8 @@
 """Samples prepared in worker processes (issue 27): the same bytes posted, the same records, and a
 run that stops cleanly whatever happens to the runner or to a worker.
 
-The server is a real OpenAI-compatible endpoint on loopback that logs each body it receives;
+The server is the tests' scripted OpenAI-compatible endpoint on loopback (it keeps each body as
+it came over the wire);
 the runs are ``run_eval`` in this process (bodies and records compared with a threads run) and
 real ``failbench eval`` processes (SIGKILL, Ctrl-C, a worker killed by the OS).
 """
@@ -13,78 +14,23 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import pytest
+from backends.fake_servers import serving
 from rowfactory import make_row, standard_rows, write_rows
 
 from failbench_hf.eval.predictions import read_predictions
 from failbench_hf.eval.prepare_pool import fork_available
 from failbench_hf.eval.runner import RunOptions, run_eval
+from failbench_hf.media import sample_video
 
 REPO = Path(__file__).resolve().parents[2]
 pytestmark = [
     pytest.mark.timeout(240),
     pytest.mark.skipif(not fork_available(), reason="worker processes are forked (Linux)"),
 ]
-
-
-class Server:
-    """Answers "Answer: success" after ``delay`` s; keeps every body (bytes) it was sent, and
-    calls ``on_request(n)`` before answering the n-th request."""
-
-    def __init__(self, delay: float = 0.0, on_request=None) -> None:
-        self.bodies: list[bytes] = []
-        self.lock = threading.Lock()
-        outer = self
-
-        class Handler(BaseHTTPRequestHandler):
-            protocol_version = "HTTP/1.1"
-
-            def do_POST(self):  # noqa: N802 - http.server API
-                body = self.rfile.read(int(self.headers["Content-Length"]))
-                with outer.lock:
-                    outer.bodies.append(body)
-                    n = len(outer.bodies)
-                if on_request is not None:
-                    on_request(n)
-                time.sleep(delay)
-                raw = json.dumps({
-                    "id": "c", "object": "chat.completion", "created": 0, "model": "m",
-                    "choices": [{"index": 0, "finish_reason": "stop",
-                                 "message": {"role": "assistant", "content": "Answer: success"}}],
-                    "usage": {"prompt_tokens": 3, "completion_tokens": 2, "total_tokens": 5},
-                }).encode()  # fmt: skip
-                self.send_response(200)
-                self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(raw)))
-                self.end_headers()
-                self.wfile.write(raw)
-
-            def log_message(self, *args):
-                pass
-
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.httpd.daemon_threads = True
-        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
-        self.base_url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
-
-    def asked(self) -> list[str]:
-        """The instruction of each request received (one per sample)."""
-        return [_instruction(b) for b in self.bodies]
-
-    def close(self) -> None:
-        self.httpd.shutdown()
-        self.httpd.server_close()
-
-
-def _instruction(body: bytes) -> str:
-    """What identifies a sample in a request body: its text parts."""
-    parts = json.loads(body)["messages"][-1]["content"]
-    return "|".join(p["text"] for p in parts if p.get("type") == "text")
 
 
 def _records(out: Path) -> list[dict]:
@@ -100,7 +46,7 @@ def _failures(out: Path) -> list[tuple[str, str, str]]:
 
 
 @pytest.fixture
-def rows_with_a_bad_clip():
+def rows_with_a_bad_clip() -> list[dict]:
     rows = standard_rows()
     bad = make_row("simplerenv", "corrupt", 1)
     bad["videos"][0] = {"bytes": bad["videos"][0]["bytes"][:200], "path": "corrupt.mp4"}
@@ -112,10 +58,12 @@ def test_workers_post_the_bytes_threads_post_and_record_the_same(
 ):
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
     ds = write_rows(tmp_path / "ds", rows_with_a_bad_clip)
+    # A frame converted on this thread first, as a notebook's earlier run would: PyAV keeps
+    # its converter per thread, and a worker forked from here once waited on its dead threads.
+    sample_video(rows_with_a_bad_clip[0]["videos"][0]["bytes"], 4)
     posted: dict[str, list[bytes]] = {}
     for mode, n in (("threads", 0), ("processes", 2)):
-        server = Server()
-        try:
+        with serving("openai") as server:
             opts = RunOptions(
                 task="failbench", detector="openai-generic", out=tmp_path / mode,
                 dataset=str(ds), progress=False, print_table=False, concurrency=3,
@@ -123,10 +71,8 @@ def test_workers_post_the_bytes_threads_post_and_record_the_same(
                 model_args={"model": "m", "base_url": server.base_url, "max_retries": 0},
             )  # fmt: skip
             summary = run_eval(opts)
-        finally:
-            server.close()
         assert (summary.n_new, summary.n_failed) == (len(rows_with_a_bad_clip) - 1, 1), mode
-        posted[mode] = sorted(server.bodies)
+        posted[mode] = sorted(a.raw for a in server.arrivals)
     # Byte for byte the same requests (JPEG bytes included), records and failure messages.
     assert posted["processes"] == posted["threads"]
     assert b"data:image/jpeg;base64," in posted["threads"][0]
@@ -204,8 +150,7 @@ def _lines(path: Path) -> int:
 
 def test_sigkill_of_the_runner_ends_its_workers_and_the_rerun_finishes(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
-    server = Server(delay=0.3)
-    try:
+    with serving("openai", delay_s=0.3) as server:
         proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
         _wait_for(lambda: _lines(out / "predictions.jsonl") >= 3 or proc.poll() is not None,
@@ -218,21 +163,18 @@ def test_sigkill_of_the_runner_ends_its_workers_and_the_rerun_finishes(medium_da
         _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 30)
         done = {r.sample_id for r in read_predictions(out)}
         assert 3 <= len(done) < 16
-        first = len(server.bodies)
+        first = len(server.arrivals)
         rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
                                capture_output=True, text=True)  # fmt: skip
         assert rerun.returncode == 0, rerun.stderr
-        asked_again = server.asked()[first:]
-        assert len(asked_again) == 16 - len(done)  # finished samples never asked again
+        # Exactly the unfinished samples were asked again (one request each, no retries here).
+        assert len(server.arrivals) - first == 16 - len(done)
         assert len(read_predictions(out)) == 16
-    finally:
-        server.close()
 
 
 def test_ctrl_c_stops_the_workers_quietly_and_the_rerun_finishes(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
-    server = Server(delay=0.3)
-    try:
+    with serving("openai", delay_s=0.3) as server:
         # Its own session, so the signal goes to its group, as a terminal's Ctrl-C does.
         proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -249,24 +191,18 @@ def test_ctrl_c_stops_the_workers_quietly_and_the_rerun_finishes(medium_dataset,
                                capture_output=True, text=True)  # fmt: skip
         assert rerun.returncode == 0, rerun.stderr
         assert len(read_predictions(out)) == 16
-    finally:
-        server.close()
 
 
 def test_a_worker_killed_by_the_os_stops_the_run_with_what_is_saved(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
-    runner: list[subprocess.Popen] = []
-
-    def kill_a_worker(n: int) -> None:
-        if n == 3:  # as the OOM killer would
-            os.kill(min(_children(runner[0].pid)), signal.SIGKILL)
-
-    server = Server(delay=0.2, on_request=kill_a_worker)
-    try:
-        runner.append(subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
-                                       stdout=subprocess.PIPE, stderr=subprocess.PIPE))  # fmt: skip
-        _, err = runner[0].communicate(timeout=120)
-        assert runner[0].returncode not in (0, None)
+    with serving("openai", delay_s=0.2) as server:
+        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 2 or proc.poll() is not None,
+                  "two answers")  # fmt: skip
+        os.kill(min(_children(proc.pid)), signal.SIGKILL)  # as the OOM killer would
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode not in (0, None)
         assert "a media preparation worker process died" in err.decode(), err.decode()
         assert "Traceback" not in err.decode()
         saved = {r.sample_id for r in read_predictions(out)}
@@ -276,8 +212,5 @@ def test_a_worker_killed_by_the_os_stops_the_run_with_what_is_saved(medium_datas
         rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
                                capture_output=True, text=True)  # fmt: skip
         assert rerun.returncode == 0, rerun.stderr
-        assert len(read_predictions(out)) == 16 and saved <= {
-            r.sample_id for r in read_predictions(out)
-        }
-    finally:
-        server.close()
+        final = {r.sample_id for r in read_predictions(out)}
+        assert len(final) == 16 and saved <= final
