@@ -29,6 +29,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
+from collections.abc import Callable
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
@@ -149,8 +150,9 @@ def encode_ahead(prep: PreparedSample, wire: tuple[str, int, bool]) -> None:
 class ProcessPreparer:
     """``workers`` forked processes preparing rows of ``dataset`` with ``solver``.
 
-    Made before the run's threads start (see the module docstring); :meth:`submit` is the
-    prefetch's (:func:`.schedule.prefetch`), once the backend says how it encodes images."""
+    Made before the run's threads start (see the module docstring); :meth:`submitter` gives the
+    prefetch its ``submit`` (:func:`.schedule.prefetch`) once the backend says how it encodes
+    images."""
 
     def __init__(self, solver: Solver, dataset: Any, workers: int) -> None:
         self.workers = workers
@@ -163,15 +165,17 @@ class ProcessPreparer:
         # Forked now, all of them (a fork pool starts its workers at the first task), while
         # the process has no thread of the run's yet.
         self._pool.submit(_ready).result()
-        self.pixels = True
-        self.wire: tuple[str, int, bool] | None = None
 
-    def submit(self, i: int) -> Future:
-        assert self.wire is not None
-        try:
-            return self._pool.submit(_prepare, i, self.pixels, self.wire)
-        except BrokenProcessPool as exc:  # a worker died since the last sample was handed out
-            raise broken(exc) from exc
+    def submitter(self, pixels: bool, wire: tuple[str, int, bool]) -> Callable[[int], Future]:
+        """Starts row ``i``'s preparation in a worker, its images encoded as ``wire`` says."""
+
+        def submit(i: int) -> Future:
+            try:
+                return self._pool.submit(_prepare, i, pixels, wire)
+            except BrokenProcessPool as exc:  # a worker died since the last sample went out
+                raise broken(exc) from exc
+
+        return submit
 
     def shutdown(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)

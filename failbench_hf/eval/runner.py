@@ -479,8 +479,7 @@ def _evaluate(
         wire = getattr(backend, "wire_image", None)
         submit = None
         if workers is not None and pixels and wire is not None:
-            workers.pixels, workers.wire = pixels, tuple(wire)
-            submit = workers.submit
+            submit = workers.submitter(pixels, tuple(wire))
         try:
             drive(
                 pending,

@@ -255,24 +255,25 @@ def write_dataset(
             os.utime(target / MARKER)  # in use: not pruned as unused
         prune(root, target, origin, input_key)
         return target
-    from ..atomic import FolderRefused
+    from ..atomic import FolderRefused, write_bytes_atomic, write_text_atomic
 
-    # Written with pyarrow under the features' schema (which carries them as datasets reads
+    # Serialised with pyarrow under the features' schema (which carries them as datasets reads
     # them back): datasets' from_list would hash every batch to fingerprint it, for nothing.
+    # The folder is a cache, made again from the user's inputs: its files are not fsynced.
     schema = features().arrow_schema
     staging = _staged(target)  # beside the target, marked, locked, swapped in
     try:
         with staging:
             staged = staging.path
             (staged / "data").mkdir(parents=True)
-            files: list[Path] = []
-            for start in range(0, len(rows), BATCH):
-                path = staged / "data" / f"part-{len(files):05d}.parquet"
-                batch = list(rows[start : start + BATCH])
-                pq.write_table(pa.Table.from_pylist(batch, schema=schema), path)
-                files.append(path)
-            for i, path in enumerate(files):
-                path.rename(path.with_name(f"{split}-{i:05d}-of-{len(files):05d}.parquet"))
+            starts = range(0, len(rows), BATCH)
+            for i, start in enumerate(starts):
+                buffer = pa.BufferOutputStream()
+                table = pa.Table.from_pylist(list(rows[start : start + BATCH]), schema=schema)
+                pq.write_table(table, buffer)
+                name = f"{split}-{i:05d}-of-{len(starts):05d}.parquet"
+                data = buffer.getvalue().to_pybytes()
+                write_bytes_atomic(staged / "data" / name, data, durable=False)
             meta = {
                 "format": _FORMAT,
                 "episodes": len(rows),
@@ -283,7 +284,7 @@ def write_dataset(
                 # `failbench browse` may read the clips from (recorded_roots).
                 "roots": [str(Path(r).resolve()) for r in roots],
             }
-            (staged / MARKER).write_text(json.dumps(meta), encoding="utf-8")
+            write_text_atomic(staged / MARKER, json.dumps(meta), durable=False)
             # Another process made the same folder meanwhile: its copy is kept, ours dropped.
             staging.commit(keep_existing=True)
     except FolderRefused as exc:  # a folder in the cache that no judge wrote

@@ -53,29 +53,43 @@ def rows_with_a_bad_clip() -> list[dict]:
     return [*rows, bad]
 
 
+#: Each wire backend through its own client library (openai; google-genai) against the tests'
+#: server speaking its protocol: data URLs in JSON, or bytes the client base64s itself.
+WIRES = {
+    "openai": ("openai-generic", {}, b"data:image/jpeg;base64,"),
+    # A JPEG's first bytes (FF D8 FF) in the URL-safe base64 google-genai writes.
+    "gemini": ("gemini-3-flash", {"send_video_as": "frames"}, b'"inlineData":{"data":"_9j_'),
+}
+
+
+@pytest.mark.parametrize("protocol", sorted(WIRES))
 def test_workers_post_the_bytes_threads_post_and_record_the_same(
-    tmp_path, monkeypatch, rows_with_a_bad_clip
+    protocol, tmp_path, monkeypatch, rows_with_a_bad_clip
 ):
+    detector, options, image_mark = WIRES[protocol]
     monkeypatch.delenv("OPENAI_API_KEY", raising=False)
+    monkeypatch.setenv("GEMINI_API_KEY", "test-key")
+    monkeypatch.delenv("GOOGLE_API_KEY", raising=False)
     ds = write_rows(tmp_path / "ds", rows_with_a_bad_clip)
     # A frame converted on this thread first, as a notebook's earlier run would: PyAV keeps
     # its converter per thread, and a worker forked from here once waited on its dead threads.
     sample_video(rows_with_a_bad_clip[0]["videos"][0]["bytes"], 4)
     posted: dict[str, list[bytes]] = {}
     for mode, n in (("threads", 0), ("processes", 2)):
-        with serving("openai") as server:
+        with serving(protocol) as server:
             opts = RunOptions(
-                task="failbench", detector="openai-generic", out=tmp_path / mode,
+                task="failbench", detector=detector, out=tmp_path / mode,
                 dataset=str(ds), progress=False, print_table=False, concurrency=3,
                 prepare_processes=n,
-                model_args={"model": "m", "base_url": server.base_url, "max_retries": 0},
+                model_args={"model": "m", "base_url": server.base_url, "max_retries": 0,
+                            **options},
             )  # fmt: skip
             summary = run_eval(opts)
         assert (summary.n_new, summary.n_failed) == (len(rows_with_a_bad_clip) - 1, 1), mode
         posted[mode] = sorted(a.raw for a in server.arrivals)
     # Byte for byte the same requests (JPEG bytes included), records and failure messages.
     assert posted["processes"] == posted["threads"]
-    assert b"data:image/jpeg;base64," in posted["threads"][0]
+    assert image_mark in posted["threads"][0].replace(b" ", b"")
     assert _records(tmp_path / "processes") == _records(tmp_path / "threads")
     assert _failures(tmp_path / "processes") == _failures(tmp_path / "threads")
     assert "simplerenv/corrupt" in _failures(tmp_path / "threads")[0][0]
@@ -148,58 +162,59 @@ def _lines(path: Path) -> int:
     return path.read_bytes().count(b"\n") if path.exists() else 0
 
 
+def _started(dataset: Path, out: Path, server, env, answers: int, **popen) -> subprocess.Popen:
+    """``failbench eval`` with two preparation workers, once ``answers`` answers are saved."""
+    proc = subprocess.Popen(_cli(dataset, out, server.base_url), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **popen)  # fmt: skip
+    _wait_for(lambda: _lines(out / "predictions.jsonl") >= answers or proc.poll() is not None,
+              f"{answers} answers")  # fmt: skip
+    return proc
+
+
+def _rerun(dataset: Path, out: Path, server, env) -> None:
+    """The same command again, to the end: all 16 samples answered."""
+    rerun = subprocess.run(_cli(dataset, out, server.base_url), env=env,
+                           capture_output=True, text=True)  # fmt: skip
+    assert rerun.returncode == 0, rerun.stderr
+    assert len(read_predictions(out)) == 16
+
+
 def test_sigkill_of_the_runner_ends_its_workers_and_the_rerun_finishes(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
     with serving("openai", delay_s=0.3) as server:
-        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
-        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 3 or proc.poll() is not None,
-                  "three answers")  # fmt: skip
+        proc = _started(medium_dataset, out, server, env, 3)
         workers = _children(proc.pid)
         assert len(workers) >= 2, (workers, proc.poll())
         proc.kill()
         proc.wait()
-        # Orphaned, the workers see their task queue close and exit.
+        # Orphaned, the workers die with their runner.
         _wait_for(lambda: not any(_alive(w) for w in workers), "the workers to exit", 30)
         done = {r.sample_id for r in read_predictions(out)}
         assert 3 <= len(done) < 16
         first = len(server.arrivals)
-        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
-                               capture_output=True, text=True)  # fmt: skip
-        assert rerun.returncode == 0, rerun.stderr
+        _rerun(medium_dataset, out, server, env)
         # Exactly the unfinished samples were asked again (one request each, no retries here).
         assert len(server.arrivals) - first == 16 - len(done)
-        assert len(read_predictions(out)) == 16
 
 
 def test_ctrl_c_stops_the_workers_quietly_and_the_rerun_finishes(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
     with serving("openai", delay_s=0.3) as server:
         # Its own session, so the signal goes to its group, as a terminal's Ctrl-C does.
-        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                start_new_session=True)  # fmt: skip
-        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 2 or proc.poll() is not None,
-                  "two answers")  # fmt: skip
+        proc = _started(medium_dataset, out, server, env, 2, start_new_session=True)
         workers = _children(proc.pid)
         os.killpg(proc.pid, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 130, err
         assert "Traceback" not in err.decode()  # no worker reports the signal
         assert not any(_alive(w) for w in workers)
-        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
-                               capture_output=True, text=True)  # fmt: skip
-        assert rerun.returncode == 0, rerun.stderr
-        assert len(read_predictions(out)) == 16
+        _rerun(medium_dataset, out, server, env)
 
 
 def test_a_worker_killed_by_the_os_stops_the_run_with_what_is_saved(medium_dataset, tmp_path):
     out, env = tmp_path / "run", _env(tmp_path)
     with serving("openai", delay_s=0.2) as server:
-        proc = subprocess.Popen(_cli(medium_dataset, out, server.base_url), env=env,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
-        _wait_for(lambda: _lines(out / "predictions.jsonl") >= 2 or proc.poll() is not None,
-                  "two answers")  # fmt: skip
+        proc = _started(medium_dataset, out, server, env, 2)
         os.kill(min(_children(proc.pid)), signal.SIGKILL)  # as the OOM killer would
         _, err = proc.communicate(timeout=120)
         assert proc.returncode not in (0, None)
@@ -209,8 +224,5 @@ def test_a_worker_killed_by_the_os_stops_the_run_with_what_is_saved(medium_datas
         # Nothing about the samples themselves was recorded as a failure.
         fails = (out / "failures.jsonl").read_text() if (out / "failures.jsonl").exists() else ""
         assert "died" not in fails
-        rerun = subprocess.run(_cli(medium_dataset, out, server.base_url), env=env,
-                               capture_output=True, text=True)  # fmt: skip
-        assert rerun.returncode == 0, rerun.stderr
-        final = {r.sample_id for r in read_predictions(out)}
-        assert len(final) == 16 and saved <= final
+        _rerun(medium_dataset, out, server, env)
+        assert saved <= {r.sample_id for r in read_predictions(out)}

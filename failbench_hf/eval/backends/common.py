@@ -61,18 +61,15 @@ def request_error(request: ModelRequest, what: str) -> ValueError:
 @dataclass(frozen=True)
 class EncodedImage:
     """An image already in the form a backend sends it (:attr:`.base.Backend.wire_image`):
-    the encoded file, its MIME type, how it was encoded, and the decoded size it stands for.
-    The runner encodes a wire backend's images ahead of it, in its worker processes
-    (:mod:`failbench_hf.eval.prepare_pool`), with :func:`encode_image` itself, so the bytes
-    are the ones the backend would have made; ``data_url`` is their ``data:`` URL when the
-    backend sends one (:func:`image_data_url`)."""
+    the encoded file, its MIME type and how it was encoded. The runner encodes a wire backend's
+    images ahead of it, in its worker processes (:mod:`failbench_hf.eval.prepare_pool`), with
+    :func:`encode_image` itself, so the bytes are the ones the backend would have made;
+    ``data_url`` is their ``data:`` URL when the backend sends one (:func:`image_data_url`)."""
 
     data: bytes
     mime: str
     format: str
     quality: int
-    size: tuple[int, int]
-    bands: int = 3
     data_url: bytes | None = None
 
     @classmethod
@@ -81,7 +78,13 @@ class EncodedImage:
     ) -> EncodedImage:
         data, mime = encode_image(image, fmt, quality)
         url = data_url_bytes(data, mime) if with_url else None
-        return cls(data, mime, fmt.lower(), int(quality), image.size, len(image.getbands()), url)
+        return cls(data, mime, fmt.lower(), int(quality), url)
+
+    def encoded_as(self, fmt: str, quality: int) -> bool:
+        """Whether these are the bytes :func:`encode_image` makes with ``fmt`` and ``quality``
+        (PNG has no quality)."""
+        fmt = fmt.lower()
+        return self.format == fmt and (fmt == "png" or self.quality == int(quality))
 
     def image(self) -> Image.Image:
         """The decoded image (for a backend that asks for another encoding)."""
@@ -193,7 +196,7 @@ def encode_image(image: AnyImage, fmt: str = "jpeg", quality: int = 90) -> tuple
     bytes this function made for it ahead); one made otherwise is decoded and encoded again."""
     fmt = fmt.lower()
     if isinstance(image, EncodedImage):
-        if image.format == fmt and (fmt == "png" or image.quality == int(quality)):
+        if image.encoded_as(fmt, quality):
             return image.data, image.mime
         image = image.image()
     buffer = io.BytesIO()
@@ -227,9 +230,8 @@ def data_url_bytes(payload: bytes, mime: str) -> bytes:
 def image_data_url(image: AnyImage, fmt: str = "jpeg", quality: int = 90) -> bytes:
     """The ``data:`` URL of ``image`` encoded as ``fmt`` (:func:`encode_image`), as ASCII
     bytes: the one an :class:`EncodedImage` carries when it was made for this encoding."""
-    if isinstance(image, EncodedImage) and image.data_url is not None:
-        if image.format == fmt.lower() and (image.format == "png" or image.quality == quality):
-            return image.data_url
+    if isinstance(image, EncodedImage) and image.data_url and image.encoded_as(fmt, quality):
+        return image.data_url
     return data_url_bytes(*encode_image(image, fmt, quality))
 
 
